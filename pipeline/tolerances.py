@@ -1,0 +1,59 @@
+"""Every numeric tolerance and limit of the pipeline, in one place.
+
+Lengths are in millimetres (the pipeline's model unit after ingest); fractions
+are dimensionless. Change a value here, never inline in an algorithm.
+"""
+
+from __future__ import annotations
+
+# --- reading -----------------------------------------------------------------
+#: Default refusal limit for a mesh's triangle count (checked before allocation).
+MAX_TRIANGLES_DEFAULT: int = 20_000_000
+
+# --- ingest --------------------------------------------------------------------
+#: Vertices closer than this (mm, per coordinate after quantisation) are welded.
+WELD_TOLERANCE_MM: float = 1e-6
+#: A face whose area is below this (mm^2) counts as degenerate and is dropped.
+DEGENERATE_AREA_MM2: float = 1e-12
+#: A mesh whose absolute enclosed volume is below this (mm^3) is degenerate.
+MIN_VOLUME_MM3: float = 1e-9
+
+# --- prepare ---------------------------------------------------------------------
+#: Holes with at most this many boundary edges are closed during repair.
+MAX_HOLE_EDGES: int = 100
+#: Relative volume change of repair+decimation above which a warning is emitted.
+PREPARE_VOLUME_WARN_FRACTION: float = 0.01
+
+# --- B-Rep -----------------------------------------------------------------------
+#: Sewing tolerance (mm) for BRepBuilderAPI_Sewing when the direct build fails.
+SEWING_TOLERANCE_MM: float = 1e-4
+#: Linear tolerance (mm) for ShapeUpgrade_UnifySameDomain (coplanar face merge).
+UNIFY_LINEAR_TOLERANCE_MM: float = 1e-5
+#: Angular tolerance (radians) for ShapeUpgrade_UnifySameDomain.
+UNIFY_ANGULAR_TOLERANCE_RAD: float = 1e-6
+#: Tessellation of the STEP shape for distance checks: linear deflection as a
+#: fraction of the bbox diagonal (planar faces tessellate exactly anyway).
+TESSELLATION_DEFLECTION_FRACTION: float = 1e-3
+#: Tessellation angular deflection (radians).
+TESSELLATION_ANGULAR_DEFLECTION_RAD: float = 0.5
+
+# --- gates (DESIGN section 4) ----------------------------------------------------
+#: Maximum |volume deviation| in percent of the input volume.
+GATE_MAX_VOLUME_DEVIATION_PCT: float = 3.0
+#: Maximum p95 two-sided distance in percent of the input bbox diagonal.
+GATE_MAX_P95_PCT_DIAG: float = 1.0
+
+# --- verify ----------------------------------------------------------------------
+#: Number of surface samples per direction for the two-sided distance.
+DISTANCE_SAMPLES: int = 20_000
+#: Triangles are subdivided for the distance search until their circumradius
+#: about the centroid is below this fraction of the bbox diagonal.
+DISTANCE_MAX_TRIANGLE_RADIUS_FRACTION: float = 0.01
+
+# --- FEA -----------------------------------------------------------------------
+#: Default tetrahedron size as a fraction of the bbox diagonal.
+FEA_ELEMENT_SIZE_FRACTION: float = 0.03
+#: Smallest element size as a fraction of the default size.
+FEA_MIN_SIZE_FRACTION: float = 0.25
+#: A second-order mesh is accepted only if every element's SICN exceeds this.
+FEA_MIN_SICN_ORDER2: float = 0.0
