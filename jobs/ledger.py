@@ -1,0 +1,244 @@
+"""The job ledger: job rows, their artifacts and stage timings.
+
+Every state change is a conditional ``UPDATE ... WHERE status IN (...)`` so a
+cancel racing a worker's finish is decided by the database, not by whoever
+read last. Reads return frozen snapshots (:class:`JobView`), never live ORM
+objects, so callers cannot lazy-load across processes or sessions.
+"""
+
+from __future__ import annotations
+
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import Engine, delete, func, select, text, update
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session, selectinload, sessionmaker
+
+from jobs.models import Artifact, Job, StageEvent, utcnow
+from jobs.states import ALLOWED_PREDECESSORS, IllegalTransition, JobStatus
+
+
+@dataclass(frozen=True)
+class ArtifactView:
+    name: str
+    size: int
+    media_type: str
+    sha256: str
+    created_at: datetime
+
+
+@dataclass(frozen=True)
+class StageView:
+    stage: str
+    started_at: datetime
+    finished_at: datetime | None
+    seconds: float | None
+
+
+@dataclass(frozen=True)
+class JobView:
+    id: str
+    status: JobStatus
+    stage: str | None
+    fraction: float
+    error_code: str | None
+    error_message: str | None
+    params: dict[str, Any]
+    inputs: dict[str, Any]
+    task_id: str | None
+    attempts: int
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    artifacts: tuple[ArtifactView, ...] = field(default=())
+    stages: tuple[StageView, ...] = field(default=())
+
+
+def new_job_id() -> str:
+    return uuid.uuid4().hex
+
+
+def _view(job: Job) -> JobView:
+    latest = [e for e in job.stage_events if e.attempt == job.attempts]
+    return JobView(
+        id=job.id, status=JobStatus(job.status), stage=job.stage, fraction=job.fraction,
+        error_code=job.error_code, error_message=job.error_message,
+        params=dict(job.params or {}), inputs=dict(job.inputs or {}), task_id=job.task_id,
+        attempts=job.attempts, created_at=job.created_at, started_at=job.started_at,
+        finished_at=job.finished_at,
+        artifacts=tuple(
+            ArtifactView(a.name, a.size, a.media_type, a.sha256, a.created_at)
+            for a in job.artifacts
+        ),
+        stages=tuple(StageView(e.stage, e.started_at, e.finished_at, e.seconds) for e in latest),
+    )
+
+
+class Ledger:
+    """Job bookkeeping over one SQLAlchemy engine (SQLite or PostgreSQL)."""
+
+    def __init__(self, engine: Engine) -> None:
+        self.engine = engine
+        self._sessions = sessionmaker(engine, expire_on_commit=False)
+
+    @contextmanager
+    def _session(self) -> Iterator[Session]:
+        with self._sessions() as session, session.begin():
+            yield session
+
+    def ping(self) -> None:
+        """Raise if the database cannot answer a trivial query."""
+        with self.engine.connect() as connection:
+            connection.execute(text("SELECT 1"))
+
+    # -- reads -------------------------------------------------------------
+
+    def get(self, job_id: str) -> JobView | None:
+        with self._session() as session:
+            job = session.get(Job, job_id, options=_LOAD_ALL)
+            return _view(job) if job is not None else None
+
+    def status(self, job_id: str) -> JobStatus | None:
+        with self._session() as session:
+            value = session.scalar(select(Job.status).where(Job.id == job_id))
+            return JobStatus(value) if value is not None else None
+
+    def list(
+        self, *, status: JobStatus | None = None, limit: int = 50, offset: int = 0
+    ) -> tuple[list[JobView], int]:
+        """Jobs newest first, and the total count matching ``status``."""
+        with self._session() as session:
+            query = select(Job).options(*_LOAD_ALL)
+            count = select(func.count()).select_from(Job)
+            if status is not None:
+                query = query.where(Job.status == status.value)
+                count = count.where(Job.status == status.value)
+            query = query.order_by(Job.created_at.desc(), Job.id.desc()).limit(limit).offset(offset)
+            jobs = [_view(j) for j in session.scalars(query)]
+            return jobs, int(session.scalar(count) or 0)
+
+    # -- lifecycle ---------------------------------------------------------
+
+    def create(self, params: dict[str, Any], inputs: dict[str, Any], *, job_id: str | None = None
+               ) -> JobView:
+        now = utcnow()
+        job = Job(
+            id=job_id or new_job_id(), status=JobStatus.QUEUED.value, stage=None, fraction=0.0,
+            params=params, inputs=inputs, attempts=0, created_at=now, updated_at=now,
+        )
+        with self._session() as session:
+            session.add(job)
+        return self.get(job.id)  # type: ignore[return-value]
+
+    def set_task_id(self, job_id: str, task_id: str) -> None:
+        with self._session() as session:
+            session.execute(update(Job).where(Job.id == job_id).values(task_id=task_id))
+
+    def start_attempt(self, job_id: str) -> JobView:
+        """queued|running -> running, a new attempt with fresh progress."""
+        now = utcnow()
+        with self._session() as session:
+            self._transition(
+                session, job_id, JobStatus.RUNNING,
+                attempts=Job.attempts + 1, started_at=now, stage=None, fraction=0.0,
+            )
+        return self.get(job_id)  # type: ignore[return-value]
+
+    def record_progress(self, job_id: str, stage: str, fraction: float) -> JobStatus | None:
+        """Store progress of a running job; returns the job's status afterwards.
+
+        A change of ``stage`` closes the previous stage's timing and opens the
+        next. Nothing is written unless the job is running (a cancelled job
+        keeps its final state), which the caller sees in the returned status.
+        """
+        fraction = min(max(float(fraction), 0.0), 1.0)
+        now = utcnow()
+        with self._session() as session:
+            job = session.get(Job, job_id, with_for_update=True)
+            if job is None:
+                return None
+            if job.status != JobStatus.RUNNING.value:
+                return JobStatus(job.status)
+            if job.stage != stage:
+                _close_open_stages(session, job_id, now)
+                session.add(StageEvent(job_id=job_id, attempt=job.attempts, stage=stage,
+                                       started_at=now))
+            job.stage, job.fraction, job.updated_at = stage, fraction, now
+            return JobStatus.RUNNING
+
+    def finish(self, job_id: str, status: JobStatus, *, error_code: str | None = None,
+               error_message: str | None = None) -> JobView:
+        """running (or queued, for failures) -> a terminal state."""
+        if not status.is_terminal:
+            raise ValueError(f"{status} is not a terminal state")
+        now = utcnow()
+        values: dict[str, Any] = dict(finished_at=now, error_code=error_code,
+                                      error_message=error_message)
+        if status is JobStatus.SUCCEEDED:
+            values["fraction"] = 1.0
+        with self._session() as session:
+            self._transition(session, job_id, status, **values)
+            _close_open_stages(session, job_id, now)
+        return self.get(job_id)  # type: ignore[return-value]
+
+    def cancel(self, job_id: str) -> JobView:
+        return self.finish(job_id, JobStatus.CANCELLED, error_code="cancelled",
+                           error_message="The job was cancelled.")
+
+    def delete(self, job_id: str) -> bool:
+        with self._session() as session:
+            session.execute(delete(StageEvent).where(StageEvent.job_id == job_id))
+            session.execute(delete(Artifact).where(Artifact.job_id == job_id))
+            result = session.execute(delete(Job).where(Job.id == job_id))
+            return bool(result.rowcount)  # type: ignore[attr-defined]
+
+    def _transition(self, session: Session, job_id: str, new: JobStatus, **values: Any) -> None:
+        allowed = [s.value for s in ALLOWED_PREDECESSORS[new]]
+        result = session.execute(
+            update(Job).where(Job.id == job_id, Job.status.in_(allowed))
+            .values(status=new.value, updated_at=utcnow(), **values)
+        )
+        if result.rowcount != 1:  # type: ignore[attr-defined]
+            current = session.scalar(select(Job.status).where(Job.id == job_id))
+            raise IllegalTransition(job_id, current, new)
+
+    # -- artifacts ---------------------------------------------------------
+
+    def put_artifact(self, job_id: str, name: str, *, size: int, media_type: str, sha256: str
+                     ) -> None:
+        """Record an artifact; a second call for the same name replaces the row."""
+        for _ in range(3):
+            try:
+                with self._session() as session:
+                    row = session.scalar(
+                        select(Artifact).where(Artifact.job_id == job_id, Artifact.name == name)
+                    )
+                    if row is None:
+                        row = Artifact(job_id=job_id, name=name)
+                        session.add(row)
+                    row.size, row.media_type, row.sha256 = size, media_type, sha256
+                    row.created_at = utcnow()
+                return
+            except IntegrityError:
+                continue  # a concurrent insert of the same name won; update it instead
+        raise RuntimeError(f"could not record artifact {name} of job {job_id}")
+
+    def delete_artifacts(self, job_id: str) -> None:
+        with self._session() as session:
+            session.execute(delete(Artifact).where(Artifact.job_id == job_id))
+
+
+_LOAD_ALL = (selectinload(Job.artifacts), selectinload(Job.stage_events))
+
+
+def _close_open_stages(session: Session, job_id: str, now: datetime) -> None:
+    for event in session.scalars(
+        select(StageEvent).where(StageEvent.job_id == job_id, StageEvent.finished_at.is_(None))
+    ):
+        event.finished_at = now
+        event.seconds = max((now - event.started_at).total_seconds(), 0.0)

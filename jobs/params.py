@@ -1,0 +1,80 @@
+"""The request-parameter schema of a reconstruction job (HTTP ``params`` part, CLI flags).
+
+It mirrors ``pipeline.params.ReconstructParams`` field by field without
+importing the pipeline (the API must not); the worker maps it across with
+:meth:`JobParams.pipeline_kwargs`. Unknown fields are refused, so a typo is a
+422 rather than a silently ignored option.
+"""
+
+from __future__ import annotations
+
+import json
+from enum import StrEnum
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+
+class StrategyName(StrEnum):
+    AUTO = "auto"
+    FACETED = "faceted"
+    POLYGONAL = "polygonal"
+    ANALYTICAL = "analytical"
+
+
+class UnitName(StrEnum):
+    MM = "mm"
+    M = "m"
+    IN = "in"
+
+
+class JobParams(BaseModel):
+    """Options of one reconstruction; defaults equal the pipeline's defaults."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    strategy: StrategyName = StrategyName.AUTO
+    units: UnitName = UnitName.MM
+    thickness_scale: float = Field(default=1.0, gt=0.1, le=10.0)
+    target_faces: int = Field(default=3000, ge=100, le=1_000_000)
+    min_island_volume_fraction: float = Field(default=0.005, ge=0.0, lt=1.0)
+    fea_order: int = Field(default=1, ge=1, le=2)
+    fea_element_size_mm: float | None = Field(default=None, gt=0.0, le=10_000.0)
+
+    def pipeline_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments for ``pipeline.params.ReconstructParams``."""
+        return self.model_dump(mode="json")
+
+
+class InvalidParams(ValueError):
+    """``params`` could not be parsed or validated; ``details`` lists the field errors."""
+
+    def __init__(self, message: str, details: list[dict[str, Any]]) -> None:
+        super().__init__(message)
+        self.message = message
+        self.details = details
+
+
+def parse_params(raw: str | bytes | None) -> JobParams:
+    """Parse the JSON text of the ``params`` part (absent or blank: defaults)."""
+    if raw is None or not raw.strip():
+        return JobParams()
+    try:
+        data = json.loads(raw)
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InvalidParams("params is not valid JSON.", [{"loc": [], "msg": str(exc)}]) from exc
+    if not isinstance(data, dict):
+        raise InvalidParams("params must be a JSON object.", [{"loc": [], "msg": "not an object"}])
+    return validate_params(data)
+
+
+def validate_params(data: dict[str, Any]) -> JobParams:
+    try:
+        return JobParams.model_validate(data)
+    except ValidationError as exc:
+        details = [
+            {"loc": [str(p) for p in err["loc"]], "msg": err["msg"], "type": err["type"]}
+            for err in exc.errors()
+        ]
+        fields = ", ".join(".".join(d["loc"]) or "(root)" for d in details)
+        raise InvalidParams(f"Invalid params: {fields}.", details) from exc

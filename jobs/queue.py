@@ -1,0 +1,83 @@
+"""The Celery application configuration shared by producer (API) and consumer (worker).
+
+``make_celery`` builds an app without any task code: the API uses it to
+``send_task`` by name and to broadcast ``revoke``; the worker adds its task
+module on top. There is no eager mode and no result backend: the job ledger is
+the only source of truth about a job.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+from celery import Celery
+from kombu import Exchange, Queue
+
+from jobs.settings import Settings
+from jobs.tasks import RECONSTRUCT_TASK
+
+
+def make_celery(settings: Settings, *, include: Sequence[str] = ()) -> Celery:
+    settings.ensure_directories()
+    app = Celery("to2cad", include=list(include))
+    queue = settings.queue_name
+    app.conf.update(
+        broker_url=settings.effective_broker_url,
+        broker_transport_options=settings.broker_transport_options(),
+        broker_connection_retry_on_startup=True,
+        broker_connection_max_retries=None,
+        result_backend=None,
+        task_ignore_result=True,
+        task_store_errors_even_if_ignored=False,
+        task_always_eager=False,
+        task_serializer="json",
+        accept_content=["json"],
+        # Long, idempotent tasks: acknowledge after the work, one at a time per process,
+        # and put the message back if the process executing it dies.
+        task_acks_late=True,
+        task_reject_on_worker_lost=True,
+        worker_prefetch_multiplier=1,
+        worker_cancel_long_running_tasks_on_connection_loss=True,
+        task_soft_time_limit=settings.task_soft_time_limit_s,
+        task_time_limit=settings.task_hard_time_limit_s,
+        task_create_missing_queues=False,
+        task_queues=(Queue(queue, Exchange(queue, type="direct"), routing_key=queue),),
+        task_default_queue=queue,
+        task_default_exchange=queue,
+        task_default_routing_key=queue,
+        task_routes={RECONSTRUCT_TASK: {"queue": queue, "routing_key": queue}},
+        worker_hijack_root_logger=False,
+        worker_send_task_events=False,
+        enable_utc=True,
+        timezone="UTC",
+    )
+    return app
+
+
+def enqueue_reconstruct(app: Celery, job_id: str) -> str:
+    """Publish ``to2cad.reconstruct(job_id)``; the job id doubles as the task id."""
+    app.send_task(RECONSTRUCT_TASK, args=[job_id], task_id=job_id, retry=True,
+                  retry_policy={"max_retries": 3, "interval_start": 0.2, "interval_step": 0.5})
+    return job_id
+
+
+def revoke(app: Celery, task_id: str) -> None:
+    """Broadcast a revoke; a worker running the task kills the process executing it."""
+    app.control.revoke(task_id, terminate=True, signal="SIGTERM")
+
+
+def check_broker(app: Celery, *, timeout_s: float = 3.0) -> None:
+    """Raise if the broker cannot be reached within ``timeout_s``."""
+    options = app.conf.broker_transport_options or {}
+    with app.connection_for_write() as connection:
+        connection.ensure_connection(max_retries=1, timeout=timeout_s)
+        if connection.transport_cls == "filesystem" or "data_folder_in" in options:
+            folder = Path(options["data_folder_in"])
+            if not (folder.is_dir() and os.access(folder, os.W_OK)):
+                raise OSError(f"broker folder {folder} is not writable")
+            return
+        client = getattr(connection.default_channel, "client", None)
+        if client is not None and hasattr(client, "ping"):
+            client.ping()

@@ -1,0 +1,139 @@
+"""Service settings: one pydantic-settings class, environment prefix ``TO2CAD_``.
+
+Unset ``TO2CAD_DATABASE_URL`` / ``TO2CAD_BROKER_URL`` select the embedded
+defaults: a SQLite ledger and kombu's filesystem transport, both inside
+``TO2CAD_DATA_DIR`` (default ``./data``, resolved against the working
+directory at start-up). Unsafe values are refused when the settings are built,
+so a misconfigured process dies at start-up rather than mid-job.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+from pydantic import Field, field_validator, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+EMBEDDED_BROKER_SCHEME = "filesystem://"
+
+
+class Settings(BaseSettings):
+    """Every tunable of the API, the worker and the CLI."""
+
+    model_config = SettingsConfigDict(env_prefix="TO2CAD_", extra="ignore", frozen=True)
+
+    data_dir: Path = Field(default=Path("./data"), description="Ledger, broker and artifacts.")
+    database_url: str | None = Field(default=None, description="Unset: SQLite in data_dir.")
+    broker_url: str | None = Field(default=None, description="Unset: filesystem broker.")
+    max_upload_mb: float = Field(default=200, gt=0, le=4096)
+    max_triangles: int = Field(default=5_000_000, ge=1, le=100_000_000)
+    task_soft_time_limit_s: float = Field(default=1800, gt=0)
+    task_hard_time_limit_s: float = Field(default=1900, gt=0)
+    broker_visibility_timeout_s: float = Field(default=2400, gt=0)
+    task_max_retries: int = Field(default=5, ge=0, le=50)
+    task_retry_backoff_s: float = Field(default=2.0, gt=0, le=600)
+    queue_name: str = Field(default="to2cad", pattern=r"^[A-Za-z0-9_.-]{1,64}$")
+    broker_polling_interval_s: float = Field(default=0.5, gt=0, le=10)
+    sse_poll_interval_s: float = Field(default=0.5, gt=0, le=10)
+    log_level: str = Field(default="INFO", pattern=r"^(DEBUG|INFO|WARNING|ERROR|CRITICAL)$")
+
+    @field_validator("data_dir")
+    @classmethod
+    def _absolute_data_dir(cls, value: Path) -> Path:
+        value = value.expanduser().resolve()
+        if value == Path(value.anchor):
+            raise ValueError("TO2CAD_DATA_DIR must not be the filesystem root")
+        return value
+
+    @field_validator("database_url", "broker_url", mode="before")
+    @classmethod
+    def _blank_is_unset(cls, value: Any) -> Any:
+        if isinstance(value, str) and not value.strip():
+            return None
+        return value
+
+    @field_validator("database_url")
+    @classmethod
+    def _known_database(cls, value: str | None) -> str | None:
+        if value is not None and not value.startswith(("sqlite", "postgresql")):
+            raise ValueError("TO2CAD_DATABASE_URL must be a sqlite:// or postgresql:// URL")
+        return value
+
+    @field_validator("broker_url")
+    @classmethod
+    def _known_broker(cls, value: str | None) -> str | None:
+        if value is not None and not value.startswith(("redis://", "rediss://", "filesystem://")):
+            raise ValueError("TO2CAD_BROKER_URL must be a redis://, rediss:// or filesystem:// URL")
+        return value
+
+    @model_validator(mode="after")
+    def _time_limits_are_ordered(self) -> Settings:
+        if self.task_soft_time_limit_s >= self.task_hard_time_limit_s:
+            raise ValueError("TO2CAD_TASK_SOFT_TIME_LIMIT_S must be below the hard limit")
+        if self.broker_visibility_timeout_s <= self.task_hard_time_limit_s:
+            # Otherwise Redis re-delivers a task that is still legitimately running.
+            raise ValueError(
+                "TO2CAD_BROKER_VISIBILITY_TIMEOUT_S must be longer than the hard time limit"
+            )
+        return self
+
+    # -- derived values ---------------------------------------------------
+
+    @property
+    def max_upload_bytes(self) -> int:
+        return int(self.max_upload_mb * 1024 * 1024)
+
+    @property
+    def effective_database_url(self) -> str:
+        return self.database_url or f"sqlite:///{self.data_dir / 'to2cad.sqlite3'}"
+
+    @property
+    def is_embedded_broker(self) -> bool:
+        return self.broker_url is None or self.broker_url.startswith("filesystem://")
+
+    @property
+    def effective_broker_url(self) -> str:
+        return self.broker_url or EMBEDDED_BROKER_SCHEME
+
+    @property
+    def broker_dir(self) -> Path:
+        return self.data_dir / "broker"
+
+    @property
+    def storage_dir(self) -> Path:
+        return self.data_dir / "jobs"
+
+    @property
+    def upload_tmp_dir(self) -> Path:
+        return self.data_dir / "tmp"
+
+    def broker_transport_options(self) -> dict[str, Any]:
+        """Options for kombu: the visibility timeout, plus folders for the embedded broker."""
+        options: dict[str, Any] = {"visibility_timeout": self.broker_visibility_timeout_s}
+        if self.is_embedded_broker:
+            queue_dir = self.broker_dir / "queue"
+            options.update(
+                data_folder_in=str(queue_dir),
+                data_folder_out=str(queue_dir),
+                processed_folder=str(self.broker_dir / "processed"),
+                control_folder=str(self.broker_dir / "control"),
+                store_processed=False,
+                polling_interval=self.broker_polling_interval_s,
+            )
+        return options
+
+    def ensure_directories(self) -> None:
+        """Create the data directory tree (idempotent)."""
+        for folder in (self.data_dir, self.storage_dir, self.upload_tmp_dir):
+            folder.mkdir(parents=True, exist_ok=True)
+        if self.is_embedded_broker:
+            for name in ("queue", "processed", "control"):
+                (self.broker_dir / name).mkdir(parents=True, exist_ok=True)
+
+
+@lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    """The process-wide settings, read once from the environment."""
+    return Settings()

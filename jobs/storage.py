@@ -1,0 +1,184 @@
+"""Artifact and input storage: one interface, a local-directory implementation.
+
+Layout: ``<root>/<job_id>/<area>/<name>`` with ``area`` ``inputs`` or
+``artifacts``. Every write goes to a temporary file in the destination folder
+and is published with ``os.replace``, so a reader sees either the old complete
+file or the new complete file, never a partial one. Names are checked against
+a strict pattern: no separators, no ``..``, no hidden files.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import shutil
+import tempfile
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+Area = Literal["inputs", "artifacts"]
+AREAS: tuple[Area, ...] = ("inputs", "artifacts")
+
+_SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
+_JOB_ID = re.compile(r"^[0-9a-f]{32}$")
+_CHUNK = 1 << 20
+
+MEDIA_TYPES: dict[str, str] = {
+    ".step": "model/step",
+    ".stp": "model/step",
+    ".glb": "model/gltf-binary",
+    ".json": "application/json",
+    ".msh": "text/plain",
+    ".inp": "text/plain",
+    ".bdf": "text/plain",
+    ".vtu": "application/octet-stream",
+    ".stl": "model/stl",
+    ".ply": "application/octet-stream",
+    ".html": "text/html",
+    ".txt": "text/plain",
+}
+
+
+class UnsafeName(ValueError):
+    """A job id or file name that could escape the storage root."""
+
+
+def media_type_for(name: str) -> str:
+    return MEDIA_TYPES.get(Path(name).suffix.lower(), "application/octet-stream")
+
+
+def check_name(name: str) -> str:
+    if not _SAFE_NAME.fullmatch(name) or ".." in name:
+        raise UnsafeName(f"unsafe file name: {name!r}")
+    return name
+
+
+def check_job_id(job_id: str) -> str:
+    if not _JOB_ID.fullmatch(job_id):
+        raise UnsafeName(f"unsafe job id: {job_id!r}")
+    return job_id
+
+
+@dataclass(frozen=True)
+class StoredObject:
+    name: str
+    size: int
+    media_type: str
+    sha256: str
+
+
+class Storage(ABC):
+    """Where job inputs and artifacts live."""
+
+    @abstractmethod
+    def put_bytes(self, job_id: str, area: Area, name: str, data: bytes) -> StoredObject: ...
+
+    @abstractmethod
+    def put_file(self, job_id: str, area: Area, name: str, source: Path, *, move: bool = False
+                 ) -> StoredObject: ...
+
+    @abstractmethod
+    def read_bytes(self, job_id: str, area: Area, name: str) -> bytes: ...
+
+    @abstractmethod
+    def local_path(self, job_id: str, area: Area, name: str) -> Path:
+        """A path the API can stream from (raises FileNotFoundError if absent)."""
+
+    @abstractmethod
+    def exists(self, job_id: str, area: Area, name: str) -> bool: ...
+
+    @abstractmethod
+    def delete_job(self, job_id: str) -> None: ...
+
+
+class LocalStorage(Storage):
+    """Per-job folders under ``root`` on a local or shared filesystem."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = Path(root).resolve()
+        self.root.mkdir(parents=True, exist_ok=True)
+
+    def _path(self, job_id: str, area: Area, name: str | None = None) -> Path:
+        if area not in AREAS:
+            raise UnsafeName(f"unknown storage area: {area!r}")
+        folder = self.root / check_job_id(job_id) / area
+        path = folder / check_name(name) if name is not None else folder
+        if not path.resolve().is_relative_to(self.root):  # symlinks pointing outside
+            raise UnsafeName(f"path escapes the storage root: {path}")
+        return path
+
+    def put_bytes(self, job_id: str, area: Area, name: str, data: bytes) -> StoredObject:
+        target = self._path(job_id, area, name)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        digest = hashlib.sha256(data).hexdigest()
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=".tmp-", suffix=".part")
+        try:
+            with os.fdopen(fd, "wb") as handle:
+                handle.write(data)
+                handle.flush()
+                os.fsync(handle.fileno())
+            os.replace(tmp, target)
+        except BaseException:
+            _unlink_quietly(Path(tmp))
+            raise
+        return StoredObject(name, len(data), media_type_for(name), digest)
+
+    def put_file(self, job_id: str, area: Area, name: str, source: Path, *, move: bool = False
+                 ) -> StoredObject:
+        """Store the file at ``source``; with ``move`` it is renamed into place if possible."""
+        target = self._path(job_id, area, name)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        digest, size = _hash_file(Path(source))
+        if move:
+            try:
+                os.replace(source, target)
+                return StoredObject(name, size, media_type_for(name), digest)
+            except OSError:
+                pass  # another filesystem: fall back to copy + replace
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=".tmp-", suffix=".part")
+        try:
+            with os.fdopen(fd, "wb") as out, open(source, "rb") as src:
+                shutil.copyfileobj(src, out, _CHUNK)
+                out.flush()
+                os.fsync(out.fileno())
+            os.replace(tmp, target)
+        except BaseException:
+            _unlink_quietly(Path(tmp))
+            raise
+        if move:
+            _unlink_quietly(Path(source))
+        return StoredObject(name, size, media_type_for(name), digest)
+
+    def read_bytes(self, job_id: str, area: Area, name: str) -> bytes:
+        return self._path(job_id, area, name).read_bytes()
+
+    def local_path(self, job_id: str, area: Area, name: str) -> Path:
+        path = self._path(job_id, area, name)
+        if not path.is_file():
+            raise FileNotFoundError(path)
+        return path
+
+    def exists(self, job_id: str, area: Area, name: str) -> bool:
+        return self._path(job_id, area, name).is_file()
+
+    def delete_job(self, job_id: str) -> None:
+        shutil.rmtree(self.root / check_job_id(job_id), ignore_errors=True)
+
+
+def _hash_file(path: Path) -> tuple[str, int]:
+    digest, size = hashlib.sha256(), 0
+    with open(path, "rb") as handle:
+        while chunk := handle.read(_CHUNK):
+            digest.update(chunk)
+            size += len(chunk)
+    return digest.hexdigest(), size
+
+
+def _unlink_quietly(path: Path) -> None:
+    try:
+        path.unlink()
+    except FileNotFoundError:
+        pass
