@@ -35,11 +35,13 @@ class JobParams(BaseModel):
 
     strategy: StrategyName = StrategyName.AUTO
     units: UnitName = UnitName.MM
-    thickness_scale: float = Field(default=1.0, gt=0.1, le=10.0)
-    target_faces: int = Field(default=3000, ge=100, le=1_000_000)
-    min_island_volume_fraction: float = Field(default=0.005, ge=0.0, lt=1.0)
-    fea_order: int = Field(default=1, ge=1, le=2)
-    fea_element_size_mm: float | None = Field(default=None, gt=0.0, le=10_000.0)
+    thickness_scale: float = Field(default=1.0, ge=0.1, le=10.0, allow_inf_nan=False)
+    target_faces: int = Field(default=3000, ge=4, le=2_000_000, strict=True)
+    min_island_volume_fraction: float = Field(default=0.005, ge=0.0, lt=1.0, allow_inf_nan=False)
+    fea_order: int = Field(default=1, ge=1, le=2, strict=True)
+    fea_element_size_mm: float | None = Field(
+        default=None, gt=0.0, le=10_000.0, allow_inf_nan=False
+    )
 
     def pipeline_kwargs(self) -> dict[str, Any]:
         """Keyword arguments for ``pipeline.params.ReconstructParams``."""

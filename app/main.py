@@ -1,0 +1,35 @@
+"""The FastAPI application factory: ``uvicorn --factory app.main:create_app``."""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI
+
+from app.errors import install_error_handlers
+from app.routers import artifacts, events, health, jobs, web
+from jobs.logs import configure_logging
+from jobs.queue import make_celery
+from jobs.runtime import open_runtime
+from jobs.settings import Settings, get_settings
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """Build the API; migrations run and connections open at start-up (lifespan)."""
+    settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        configure_logging(settings.log_level)
+        app.state.runtime = open_runtime(settings)
+        app.state.celery = make_celery(settings)
+        yield
+        app.state.runtime.ledger.engine.dispose()
+
+    app = FastAPI(title="to2cad", version="0.1.0", lifespan=lifespan,
+                  summary="Topology-optimisation STL to STEP, GLB and FEA meshes.")
+    install_error_handlers(app)
+    for module in (jobs, artifacts, events, health, web):
+        app.include_router(module.router)
+    return app

@@ -1,0 +1,89 @@
+"""``/v1/jobs``: create, list, read, cancel or delete jobs."""
+
+from __future__ import annotations
+
+import logging
+from typing import Annotated
+
+from fastapi import APIRouter, Query, Request, Response
+from fastapi.concurrency import run_in_threadpool
+
+from app.deps import CeleryDep, RuntimeDep, load_job
+from app.schemas import JobList, JobOut, job_out
+from app.submission import MESH_PARTS, create_job, validate_parts
+from app.upload import MultipartUpload
+from jobs.queue import revoke
+from jobs.states import IllegalTransition, JobStatus
+
+log = logging.getLogger(__name__)
+router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
+
+_UPLOAD_DOC = {
+    "requestBody": {
+        "required": True,
+        "content": {"multipart/form-data": {"schema": {
+            "type": "object", "required": ["file"],
+            "properties": {
+                "file": {"type": "string", "format": "binary", "description": "STL"},
+                "params": {"type": "string", "description": "JSON object of JobParams"},
+                "design_space": {"type": "string", "format": "binary"},
+                "non_design": {"type": "string", "format": "binary"},
+                "load_case": {"type": "string", "format": "binary", "description": "JSON"},
+            },
+        }}},
+    }
+}
+
+
+@router.post("", status_code=202, response_model=JobOut, openapi_extra=_UPLOAD_DOC)
+async def submit_job(request: Request, response: Response, runtime: RuntimeDep,
+                     celery: CeleryDep) -> JobOut:
+    """Upload an STL (multipart) and queue its reconstruction."""
+    settings = runtime.settings
+    with MultipartUpload(settings.upload_tmp_dir, file_parts=set(MESH_PARTS) | {"load_case"},
+                         text_parts={"params"}, max_bytes=settings.max_upload_bytes) as upload:
+        parts = await upload.read(request.headers.get("content-type"),
+                                  request.headers.get("content-length"), request.stream())
+        params = await run_in_threadpool(validate_parts, parts, settings.max_triangles)
+        job = await run_in_threadpool(create_job, runtime, celery, parts, params)
+    response.headers["Location"] = str(request.url_for("get_job", job_id=job.id))
+    return job_out(request, job)
+
+
+@router.get("", response_model=JobList)
+def list_jobs(request: Request, runtime: RuntimeDep,
+              status: Annotated[JobStatus | None, Query()] = None,
+              limit: Annotated[int, Query(ge=1, le=200)] = 50,
+              offset: Annotated[int, Query(ge=0)] = 0) -> JobList:
+    """Jobs newest first; ``next_offset`` is null on the last page."""
+    jobs, total = runtime.ledger.list(status=status, limit=limit, offset=offset)
+    next_offset = offset + len(jobs) if offset + len(jobs) < total else None
+    return JobList(items=[job_out(request, j) for j in jobs], total=total, limit=limit,
+                   offset=offset, next_offset=next_offset)
+
+
+@router.get("/{job_id}", response_model=JobOut, name="get_job")
+def get_job(job_id: str, request: Request, runtime: RuntimeDep) -> JobOut:
+    return job_out(request, load_job(runtime, job_id))
+
+
+@router.delete("/{job_id}", response_model=JobOut, responses={204: {"description": "Deleted"}})
+def delete_job(job_id: str, request: Request, runtime: RuntimeDep, celery: CeleryDep
+               ) -> JobOut | Response:
+    """Cancel a queued/running job (200, the cancelled job) or delete a finished one (204)."""
+    job = load_job(runtime, job_id)
+    if not job.status.is_terminal:
+        try:
+            job = runtime.ledger.cancel(job_id)
+        except IllegalTransition:
+            job = load_job(runtime, job_id)  # it finished meanwhile: delete it below
+        else:
+            try:
+                revoke(celery, job.task_id or job_id)
+            except Exception as exc:  # the worker still stops at its next progress report
+                log.warning("revoke failed: %s", exc, extra={"job_id": job_id})
+            return job_out(request, job)
+    runtime.storage.delete_job(job_id)
+    runtime.ledger.delete(job_id)
+    return Response(status_code=204)
+
