@@ -1,0 +1,96 @@
+"""Stage — export: preview.glb (reconstruction + input ghost) and the FEA mesh files.
+
+The STEP bytes themselves are produced (and re-read) by the reconstruction,
+because the quality gates judge the STEP, not the in-memory shape.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import ExportFailed
+from .fea import FeaMesh, fea_mesh
+from .mesh import Mesh
+from .progress import ProgressFn, guard
+from .tolerances import FEA_ELEMENT_SIZE_FRACTION
+
+__all__ = ["ExportResult", "export", "preview_glb", "default_element_size_mm",
+           "RECONSTRUCTION_NODE", "GHOST_NODE"]
+
+RECONSTRUCTION_NODE = "reconstruction"
+GHOST_NODE = "input_ghost"
+
+
+@dataclass(frozen=True)
+class ExportResult:
+    """Artifacts written by :func:`export` (bytes by file name) and a report."""
+
+    artifacts: dict[str, bytes]
+    fea: FeaMesh
+    report: dict[str, Any] = field(default_factory=dict)
+
+
+def export(
+    step: bytes,
+    reconstruction: Mesh,
+    input_mesh: Mesh,
+    *,
+    fea_order: int = 1,
+    fea_element_size_mm: float | None = None,
+    on_step: ProgressFn | None = None,
+) -> ExportResult:
+    """GLB preview and FEA mesh (msh/inp/vtu) from the accepted reconstruction.
+
+    Parameters
+    ----------
+    step : STEP bytes of the reconstruction (mm).
+    reconstruction : tessellation of the re-read STEP (for the preview).
+    input_mesh : the ingested mesh, shown as a translucent ghost.
+    fea_element_size_mm : tet size; None → a fraction of the bbox diagonal.
+    """
+    progress = guard(on_step)
+    progress("preview", 0.0)
+    glb = preview_glb(reconstruction, input_mesh)
+    size = fea_element_size_mm or default_element_size_mm(input_mesh)
+    fea = fea_mesh(step, element_size_mm=size, order=fea_order,
+                   on_step=lambda name, f: progress(name, 0.1 + 0.9 * f))
+    artifacts = {"preview.glb": glb, "mesh.msh": fea.msh, "mesh.inp": fea.inp,
+                 "mesh.vtu": fea.vtu}
+    return ExportResult(artifacts=artifacts, fea=fea, report={"fea": dict(fea.stats)})
+
+
+def default_element_size_mm(mesh: Mesh) -> float:
+    """Tet size from the part: ``FEA_ELEMENT_SIZE_FRACTION`` × bbox diagonal (mm)."""
+    return FEA_ELEMENT_SIZE_FRACTION * mesh.bbox_diagonal_mm
+
+
+def preview_glb(reconstruction: Mesh, input_mesh: Mesh) -> bytes:
+    """glTF 2.0 binary with two named nodes: the reconstruction and a translucent ghost."""
+    import trimesh
+    from trimesh.visual.material import PBRMaterial
+
+    def node_mesh(mesh: Mesh, rgba: list[float], blend: bool) -> trimesh.Trimesh:
+        tm = trimesh.Trimesh(np.array(mesh.vertices), np.array(mesh.faces), process=False)
+        material = PBRMaterial(
+            baseColorFactor=rgba, metallicFactor=0.1, roughnessFactor=0.7,
+            alphaMode="BLEND" if blend else "OPAQUE", doubleSided=blend,
+        )
+        tm.visual = trimesh.visual.TextureVisuals(material=material)
+        return tm
+
+    try:
+        scene = trimesh.Scene()
+        scene.add_geometry(node_mesh(reconstruction, [0.30, 0.55, 0.85, 1.0], False),
+                           node_name=RECONSTRUCTION_NODE, geom_name=RECONSTRUCTION_NODE)
+        scene.add_geometry(node_mesh(input_mesh, [0.8, 0.8, 0.8, 0.25], True),
+                           node_name=GHOST_NODE, geom_name=GHOST_NODE)
+        data = scene.export(file_type="glb")
+    except Exception as exc:
+        raise ExportFailed(f"Writing the GLB preview failed: {exc}") from exc
+    if not isinstance(data, bytes | bytearray) or not data[:4] == b"glTF":
+        raise ExportFailed("The GLB exporter returned something that is not GLB.")
+    return bytes(data)
+

@@ -1,0 +1,235 @@
+"""FEA meshes from STEP bytes with gmsh: linear (or quadratic) tetrahedra.
+
+gmsh is a process-global C++ library; every call here initialises it with
+``interruptible=False`` (it runs in Celery child processes and non-main threads
+where installing a SIGINT handler fails), silences the terminal and finalises it
+in ``finally``. Not thread-safe: one gmsh session per process at a time.
+
+Outputs: ``mesh.msh`` written by gmsh (MSH 4.1, physical groups ``solid`` (3D)
+and ``skin`` (2D)); ``mesh.inp`` and ``mesh.vtu`` written by meshio from the
+same nodes/tets, so the Abaqus/CalculiX deck holds only volume elements
+(``*ELEMENT, TYPE=C3D4`` / ``C3D10``) plus ``*ELSET, ELSET=solid`` and
+``*NSET, NSET=skin``/``solid`` (gmsh's own INP writer would also emit the skin
+triangles as ``CPS3`` elements, which a solver would treat as extra elements).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import ExportFailed
+from .tolerances import FEA_MIN_SICN_ORDER2, FEA_MIN_SIZE_FRACTION
+
+__all__ = ["FeaMesh", "fea_mesh", "surface_mesh_ok"]
+
+_GMSH_LOCK = threading.Lock()
+_TET4, _TET10, _TRI3, _TRI6 = 4, 11, 2, 9
+
+
+@dataclass(frozen=True)
+class FeaMesh:
+    """A tetrahedral mesh and its three serialisations.
+
+    nodes : (n, 3) float64, mm. tets : (k, 4) or (k, 10) int64 node indices.
+    skin_nodes : (s,) int64 node indices on the boundary.
+    """
+
+    nodes: np.ndarray
+    tets: np.ndarray
+    skin_nodes: np.ndarray
+    msh: bytes
+    inp: bytes
+    vtu: bytes
+    stats: dict[str, Any] = field(default_factory=dict)
+
+
+def surface_mesh_ok(step: bytes, element_size_mm: float) -> tuple[bool, str]:
+    """Gate: can gmsh mesh every surface of the STEP? Returns (ok, message)."""
+    def body(tmp: str) -> tuple[bool, str]:
+        import gmsh
+
+        _load(gmsh, step, tmp, element_size_mm)
+        try:
+            gmsh.model.mesh.generate(2)
+        except Exception as exc:  # gmsh raises plain Exception with its log line
+            return False, f"gmsh surface mesh failed: {exc}"
+        n_tri = sum(len(t) for t in gmsh.model.mesh.getElements(2)[1])
+        if n_tri == 0:
+            return False, "gmsh produced no surface triangles"
+        return True, f"{n_tri} surface triangles"
+
+    return _session(body)
+
+
+def fea_mesh(
+    step: bytes,
+    *,
+    element_size_mm: float,
+    order: int = 1,
+    on_step: Callable[[str, float], None] | None = None,
+) -> FeaMesh:
+    """Tetrahedral mesh of the solid(s) in ``step``.
+
+    Parameters
+    ----------
+    step : STEP bytes (mm).
+    element_size_mm : target tet edge length; the minimum is a fraction of it.
+    order : 1 linear; 2 quadratic, falling back to linear (with a warning in
+        ``stats``) if any second-order element is inverted (min SICN <= 0).
+    on_step : ``(sub_step, fraction_of_export)`` callback for 2D / 3D / optimise.
+
+    Raises
+    ------
+    ExportFailed
+        If gmsh cannot import or mesh the shape.
+    """
+    def body(tmp: str) -> FeaMesh:
+        import gmsh
+
+        _load(gmsh, step, tmp, element_size_mm)
+        vols = [t for _, t in gmsh.model.getEntities(3)]
+        if not vols:
+            raise ExportFailed("gmsh found no volume in the STEP file.")
+        skin = [t for _, t in gmsh.model.getBoundary([(3, v) for v in vols],
+                                                       combined=True, oriented=False)]
+        gmsh.model.addPhysicalGroup(3, vols, name="solid")
+        gmsh.model.addPhysicalGroup(2, [abs(s) for s in skin], name="skin")
+        _call(on_step, "gmsh 2D", 0.0)
+        _generate(gmsh, 2)
+        _call(on_step, "gmsh 3D", 0.3)
+        _generate(gmsh, 3)
+        _call(on_step, "gmsh optimise", 0.7)
+        gmsh.model.mesh.optimize("")
+        stats: dict[str, Any] = {"element_size_mm": element_size_mm, "order_requested": order,
+                                 "warnings": []}
+        if order == 2:
+            gmsh.model.mesh.setOrder(2)
+            sicn = _qualities(gmsh, _TET10)
+            if sicn.size == 0 or sicn.min() <= FEA_MIN_SICN_ORDER2:
+                stats["warnings"].append(
+                    f"quadratic mesh had {int((sicn <= FEA_MIN_SICN_ORDER2).sum())} inverted "
+                    "elements; fell back to linear tetrahedra")
+                gmsh.model.mesh.setOrder(1)
+        tet_type = _TET10 if gmsh.model.mesh.getElementsByType(_TET10)[0].size else _TET4
+        sicn = _qualities(gmsh, tet_type)
+        if sicn.size == 0:
+            raise ExportFailed("gmsh produced no tetrahedra.")
+        stats.update(order=2 if tet_type == _TET10 else 1, n_tets=int(sicn.size),
+                     min_sicn=float(sicn.min()), mean_sicn=float(sicn.mean()),
+                     n_inverted=int((sicn <= 0).sum()))
+        _call(on_step, "write FEA files", 0.9)
+        gmsh.option.setNumber("Mesh.MshFileVersion", 4.1)
+        msh_path = os.path.join(tmp, "mesh.msh")
+        gmsh.write(msh_path)
+        with open(msh_path, "rb") as fh:
+            msh = fh.read()
+        nodes, tets, skin_nodes = _arrays(gmsh, tet_type)
+        stats.update(n_nodes=int(len(nodes)), n_skin_nodes=int(len(skin_nodes)))
+        inp, vtu = _meshio_files(nodes, tets, skin_nodes, tmp)
+        return FeaMesh(nodes, tets, skin_nodes, msh, inp, vtu, stats)
+
+    return _session(body)
+
+
+def _session(body: Callable[[str], Any]) -> Any:
+    import gmsh
+
+    with _GMSH_LOCK, tempfile.TemporaryDirectory(prefix="to2cad_gmsh_") as tmp:
+        gmsh.initialize(readConfigFiles=False, interruptible=False)
+        try:
+            gmsh.option.setNumber("General.Terminal", 0)
+            gmsh.option.setNumber("General.Verbosity", 1)
+            return body(tmp)
+        except ExportFailed:
+            raise
+        except Exception as exc:
+            raise ExportFailed(f"gmsh failed: {str(exc).strip() or type(exc).__name__}.") from exc
+        finally:
+            gmsh.finalize()
+
+
+def _load(gmsh, step: bytes, tmp: str, size_mm: float) -> None:  # noqa: ANN001
+    path = os.path.join(tmp, "model.step")
+    with open(path, "wb") as fh:
+        fh.write(step)
+    gmsh.option.setNumber("General.Terminal", 0)
+    gmsh.model.add("to2cad")
+    gmsh.model.occ.importShapes(path)
+    gmsh.model.occ.synchronize()
+    gmsh.option.setNumber("Mesh.MeshSizeMax", size_mm)
+    gmsh.option.setNumber("Mesh.MeshSizeMin", size_mm * FEA_MIN_SIZE_FRACTION)
+    gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
+    gmsh.option.setNumber("Mesh.Algorithm3D", 1)  # Delaunay
+    gmsh.option.setNumber("Mesh.ElementOrder", 1)
+
+
+def _generate(gmsh, dim: int) -> None:  # noqa: ANN001
+    try:
+        gmsh.model.mesh.generate(dim)
+    except Exception as exc:
+        raise ExportFailed(f"gmsh could not generate the {dim}D mesh: {exc}") from None
+
+
+def _qualities(gmsh, elem_type: int) -> np.ndarray:  # noqa: ANN001
+    tags, _ = gmsh.model.mesh.getElementsByType(elem_type)
+    if len(tags) == 0:
+        return np.zeros(0)
+    return np.asarray(gmsh.model.mesh.getElementQualities(tags, "minSICN"))
+
+
+def _arrays(gmsh, tet_type: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # noqa: ANN001
+    node_tags, coords, _ = gmsh.model.mesh.getNodes()
+    order = np.argsort(node_tags)
+    node_tags = np.asarray(node_tags)[order]
+    nodes = np.asarray(coords).reshape(-1, 3)[order]
+    index = {int(t): i for i, t in enumerate(node_tags)}
+    lookup = np.vectorize(index.__getitem__, otypes=[np.int64])
+    _, tet_nodes = gmsh.model.mesh.getElementsByType(tet_type)
+    per = 10 if tet_type == _TET10 else 4
+    tets = lookup(np.asarray(tet_nodes)).reshape(-1, per)
+    skin_tags, _ = gmsh.model.mesh.getNodesForPhysicalGroup(2, _physical_tag(gmsh, 2, "skin"))
+    skin = np.unique(lookup(np.asarray(skin_tags))) if len(skin_tags) else np.zeros(0, np.int64)
+    used = np.unique(tets)  # drop nodes only on geometry vertices/edges outside tets
+    remap = np.full(len(nodes), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    skin = remap[skin]
+    return nodes[used], remap[tets], skin[skin >= 0]
+
+
+def _physical_tag(gmsh, dim: int, name: str) -> int:  # noqa: ANN001
+    for d, tag in gmsh.model.getPhysicalGroups(dim):
+        if gmsh.model.getPhysicalName(d, tag) == name:
+            return tag
+    raise ExportFailed(f"gmsh lost the physical group {name!r}.")
+
+
+def _meshio_files(nodes: np.ndarray, tets: np.ndarray, skin: np.ndarray,
+                  tmp: str) -> tuple[bytes, bytes]:
+    import meshio
+
+    cell_type = "tetra10" if tets.shape[1] == 10 else "tetra"
+    mesh = meshio.Mesh(
+        nodes, [(cell_type, tets)],
+        cell_sets={"solid": [np.arange(len(tets))]},
+        point_sets={"skin": skin, "solid": np.arange(len(nodes))},
+    )
+    inp_path, vtu_path = os.path.join(tmp, "mesh.inp"), os.path.join(tmp, "mesh.vtu")
+    meshio.abaqus.write(inp_path, mesh)
+    on_skin = np.isin(np.arange(len(nodes)), skin).astype(np.uint8)
+    vtu_mesh = meshio.Mesh(nodes, [(cell_type, tets)], point_data={"skin": on_skin})
+    vtu_mesh.write(vtu_path, file_format="vtu")
+    with open(inp_path, "rb") as fa, open(vtu_path, "rb") as fb:
+        return fa.read(), fb.read()
+
+
+def _call(cb: Callable[[str, float], None] | None, name: str, fraction: float) -> None:
+    if cb is not None:
+        cb(name, fraction)
+

@@ -1,0 +1,205 @@
+"""Stage 2 — prepare: repair and decimate to a closed, outward-oriented mesh.
+
+Repair and quadric edge-collapse decimation (Garland & Heckbert 1997) are done
+with pymeshlab. The result is checked here rather than trusted: every edge must
+have exactly two faces with opposite winding, no face may intersect another,
+every outer shell must have positive and every cavity negative volume. A failed
+check retries with a gentler decimation and finally keeps the repaired mesh
+undecimated, with a warning.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import ReconstructionFailed
+from .ingest import compact
+from .mesh import Mesh, signed_volume
+from .tolerances import MAX_HOLE_EDGES, PREPARE_VOLUME_WARN_FRACTION
+from .topology import Body, edge_stats, split_bodies
+
+__all__ = ["PrepareResult", "prepare", "repair", "decimate", "orient_outward"]
+
+#: Decimation targets tried in turn, as multiples of the requested target.
+_TARGET_MULTIPLIERS = (1.0, 1.5, 2.5)
+
+
+@dataclass(frozen=True)
+class PrepareResult:
+    """Output of :func:`prepare`: the mesh to reconstruct, its bodies, a report."""
+
+    mesh: Mesh
+    bodies: tuple[Body, ...]
+    report: dict[str, Any] = field(default_factory=dict)
+
+
+def prepare(
+    mesh: Mesh,
+    target_faces: int,
+    *,
+    on_step: Callable[[str, float], None] | None = None,
+) -> PrepareResult:
+    """Repair ``mesh`` and decimate it to about ``target_faces`` triangles.
+
+    Parameters
+    ----------
+    mesh : closed (or nearly closed) triangle mesh, mm.
+    target_faces : requested triangle count; meshes already at or below it are
+        only repaired.
+    on_step : optional ``(sub_step, fraction_of_stage)`` callback.
+
+    Raises
+    ------
+    ReconstructionFailed
+        If even the repaired, undecimated mesh is not closed and oriented.
+    """
+    t0 = time.perf_counter()
+    warnings: list[str] = []
+    _step(on_step, "repair", 0.0)
+    repaired = orient_outward(repair(mesh))
+    stats = edge_stats(repaired.faces)
+    if not stats.is_closed_oriented:
+        raise ReconstructionFailed(
+            "The mesh could not be repaired into a closed surface "
+            f"({stats.n_boundary} open, {stats.n_nonmanifold} non-manifold, "
+            f"{stats.n_misoriented} misoriented edges)."
+        )
+    t_repair = time.perf_counter() - t0
+    chosen, attempts = repaired, []
+    if repaired.n_faces > target_faces:
+        chosen = None
+        for k, mult in enumerate(_TARGET_MULTIPLIERS):
+            _step(on_step, "decimate", 0.2 + 0.7 * k / len(_TARGET_MULTIPLIERS))
+            target = min(int(target_faces * mult), repaired.n_faces)
+            candidate = orient_outward(decimate(repaired, target))
+            problem = check_closed_mesh(candidate)
+            attempts.append({"target_faces": target, "n_faces": candidate.n_faces,
+                             "problem": problem})
+            if problem is None:
+                chosen = candidate
+                break
+            if target >= repaired.n_faces:
+                break
+        if chosen is None:
+            warnings.append("decimation did not give a clean closed mesh; kept the repaired mesh")
+            chosen = repaired
+    volume_in = _abs_body_volume(mesh)
+    volume_out = _abs_body_volume(chosen)
+    change = (volume_out - volume_in) / volume_in if volume_in else 0.0
+    if abs(change) > PREPARE_VOLUME_WARN_FRACTION:
+        warnings.append(f"repair/decimation changed the volume by {100 * change:+.2f} %")
+    _step(on_step, "check", 0.95)
+    report = {
+        "n_faces_in": mesh.n_faces,
+        "n_faces_repaired": repaired.n_faces,
+        "n_faces": chosen.n_faces,
+        "target_faces": target_faces,
+        "decimation_attempts": attempts,
+        "volume_change_pct": 100.0 * change,
+        "surface_deviation_mm": surface_deviation(mesh, chosen),
+        "repair_seconds": t_repair,
+        "warnings": warnings,
+    }
+    return PrepareResult(mesh=chosen, bodies=tuple(split_bodies(chosen)), report=report)
+
+
+def repair(mesh: Mesh) -> Mesh:
+    """pymeshlab clean-up: duplicates, null faces, non-manifold parts, small holes, winding."""
+    ms = _meshset(mesh)
+    ms.meshing_remove_duplicate_vertices()
+    ms.meshing_remove_duplicate_faces()
+    ms.meshing_remove_null_faces()
+    ms.meshing_repair_non_manifold_edges(method="Remove Faces")
+    ms.meshing_repair_non_manifold_vertices()
+    ms.meshing_close_holes(maxholesize=MAX_HOLE_EDGES, selfintersection=False)
+    ms.meshing_re_orient_faces_coherently()
+    ms.meshing_remove_unreferenced_vertices()
+    return _from_meshset(ms)
+
+
+def decimate(mesh: Mesh, target_faces: int) -> Mesh:
+    """Quadric edge collapse to ``target_faces``, topology and normals preserved."""
+    ms = _meshset(mesh)
+    ms.meshing_decimation_quadric_edge_collapse(
+        targetfacenum=int(target_faces),
+        qualitythr=0.3,
+        preserveboundary=True,
+        preservenormal=True,
+        preservetopology=True,
+        optimalplacement=True,
+        planarquadric=True,
+        autoclean=True,
+    )
+    ms.meshing_remove_unreferenced_vertices()
+    return _from_meshset(ms)
+
+
+def check_closed_mesh(mesh: Mesh) -> str | None:
+    """None if the mesh is closed, consistently wound and free of self-intersections."""
+    stats = edge_stats(mesh.faces)
+    if not stats.is_closed_oriented:
+        return (f"{stats.n_boundary} open / {stats.n_nonmanifold} non-manifold / "
+                f"{stats.n_misoriented} misoriented edges")
+    ms = _meshset(mesh)
+    ms.compute_selection_by_self_intersections_per_face()
+    n_self = int(ms.current_mesh().selected_face_number())
+    if n_self:
+        return f"{n_self} self-intersecting faces"
+    return None
+
+
+def orient_outward(mesh: Mesh) -> Mesh:
+    """Flip shells so that outer shells have positive and cavities negative volume.
+
+    The roles come from nesting (see :func:`pipeline.topology.split_bodies`), so
+    this works whatever the input winding was, as long as each shell is
+    consistently wound.
+    """
+    faces = mesh.faces.copy()
+    tris = mesh.triangles
+    for body in split_bodies(mesh):
+        for shell, sign in [(body.outer, 1.0), *[(c, -1.0) for c in body.cavities]]:
+            if sign * signed_volume(tris[shell]) < 0:
+                faces[shell] = faces[shell][:, ::-1]
+    return Mesh(mesh.vertices, faces)
+
+
+def surface_deviation(reference: Mesh, candidate: Mesh) -> dict[str, float]:
+    """Hausdorff-style one-sided deviation of ``reference`` vertices from ``candidate`` (mm)."""
+    import pymeshlab
+
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(np.array(reference.vertices), np.array(reference.faces)))
+    ms.add_mesh(pymeshlab.Mesh(np.array(candidate.vertices), np.array(candidate.faces)))
+    res = ms.get_hausdorff_distance(sampledmesh=0, targetmesh=1, samplevert=True)
+    return {"mean_mm": float(res["mean"]), "max_mm": float(res["max"]),
+            "rms_mm": float(res["RMS"])}
+
+
+def _abs_body_volume(mesh: Mesh) -> float:
+    return float(sum(b.volume_mm3 for b in split_bodies(mesh)))
+
+
+def _meshset(mesh: Mesh):  # noqa: ANN202 - pymeshlab imported lazily
+    import pymeshlab
+
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(np.array(mesh.vertices), np.array(mesh.faces, dtype=np.int32)))
+    return ms
+
+
+def _from_meshset(ms) -> Mesh:  # noqa: ANN001
+    m = ms.current_mesh()
+    vertices = np.asarray(m.vertex_matrix(), dtype=np.float64)
+    faces = np.asarray(m.face_matrix(), dtype=np.int64)
+    return compact(vertices, faces)
+
+
+def _step(on_step: Callable[[str, float], None] | None, name: str, fraction: float) -> None:
+    if on_step is not None:
+        on_step(name, fraction)

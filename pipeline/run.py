@@ -1,0 +1,144 @@
+"""The pipeline entry point: bytes + params in, artifacts + report out.
+
+``run_pipeline`` is what the worker task and the CLI call. It is pure: no files
+outside private temp dirs, no DB, no network; it never mutates its inputs.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any
+
+from .errors import ExportFailed, NotYetSupported, PipelineError, ReconstructionFailed
+from .export import export
+from .ingest import ingest
+from .params import ReconstructParams
+from .prepare import prepare
+from .progress import ProgressAbort, guard
+from .reconstruct import check_supported, reconstruct
+from .verify import build_report, report_json
+
+__all__ = ["STAGES", "JobInputs", "PipelineOutput", "run_pipeline", "ARTIFACT_NAMES"]
+
+STAGES = ("ingest", "prepare", "reconstruct", "export", "verify")
+ARTIFACT_NAMES = ("model.step", "preview.glb", "mesh.msh", "mesh.inp", "mesh.vtu", "report.json")
+
+# Share of the overall progress each stage covers (sums to 1), measured on corpus cases.
+_WEIGHTS = {"ingest": 0.03, "prepare": 0.07, "reconstruct": 0.55, "export": 0.3, "verify": 0.05}
+
+
+@dataclass(frozen=True)
+class JobInputs:
+    """One job's input files (bytes); the optional ones are for later releases."""
+
+    model: bytes
+    model_filename: str = "model.stl"
+    design_space: bytes | None = None
+    non_design: bytes | None = None
+    load_case: bytes | None = None
+
+
+@dataclass(frozen=True)
+class PipelineOutput:
+    """Artifacts by file name (see ``ARTIFACT_NAMES``) and the report (= report.json)."""
+
+    artifacts: Mapping[str, bytes]
+    report: Mapping[str, Any]
+
+
+def run_pipeline(
+    inputs: JobInputs,
+    params: ReconstructParams,
+    *,
+    on_progress: Callable[[str, float], None] | None = None,
+) -> PipelineOutput:
+    """Run ingest → prepare → reconstruct → export → verify.
+
+    ``on_progress(stage, overall_fraction)`` is called at each stage start and
+    at sub-steps (``stage`` is then ``"<stage>: <sub-step>"``); whatever it
+    raises propagates unchanged and aborts the run.
+
+    Raises
+    ------
+    InvalidInput / NotYetSupported
+        Bad input or an option of a later release (before any work).
+    ReconstructionFailed / ExportFailed
+        No strategy passed the gates, or writing an output failed.
+    """
+    _refuse_later_options(inputs, params)
+    tracker = _Tracker(guard(on_progress))
+    try:
+        return _run(inputs, params, tracker)
+    except ProgressAbort as abort:
+        raise abort.original from None
+
+
+def _run(inputs: JobInputs, params: ReconstructParams, tracker: _Tracker) -> PipelineOutput:
+    with tracker.stage("ingest", ReconstructionFailed):
+        ingested = ingest(inputs.model, inputs.model_filename, params)
+    with tracker.stage("prepare", ReconstructionFailed):
+        prepared = prepare(ingested.mesh, params.target_faces, on_step=tracker.sub("prepare"))
+    with tracker.stage("reconstruct", ReconstructionFailed):
+        recon = reconstruct(prepared.mesh, prepared.bodies, ingested.mesh, params,
+                            on_step=tracker.sub("reconstruct"))
+    with tracker.stage("export", ExportFailed):
+        exported = export(recon.step, recon.surface, ingested.mesh, fea_order=params.fea_order,
+                          fea_element_size_mm=params.fea_element_size_mm,
+                          on_step=tracker.sub("export"))
+    with tracker.stage("verify", ExportFailed):
+        # The verify stage's own time is measured up to here; report.json carries it.
+        tracker.stages["verify"] = {"seconds": 0.0}
+        t0 = time.perf_counter()
+        report = build_report(params, ingested, prepared, recon, exported, tracker.stages)
+        report["stages"]["verify"]["seconds"] = time.perf_counter() - t0
+        artifacts = {"model.step": recon.step, **exported.artifacts,
+                     "report.json": report_json(report)}
+    tracker.progress("done", 1.0)
+    return PipelineOutput(artifacts=MappingProxyType(artifacts), report=MappingProxyType(report))
+
+
+def _refuse_later_options(inputs: JobInputs, params: ReconstructParams) -> None:
+    check_supported(params)
+    for name in ("design_space", "non_design", "load_case"):
+        if getattr(inputs, name) is not None:
+            raise NotYetSupported(f"The '{name}' input is not yet supported.",
+                                  code="not_yet_supported")
+
+
+class _Tracker:
+    """Stage timing, overall-fraction progress and error conversion."""
+
+    def __init__(self, progress: Callable[[str, float], None]) -> None:
+        self.progress = progress
+        self.stages: dict[str, dict[str, float]] = {}
+        self._start: dict[str, float] = {}
+        acc = 0.0
+        for name in STAGES:
+            self._start[name] = acc
+            acc += _WEIGHTS[name]
+
+    def sub(self, stage: str) -> Callable[[str, float], None]:
+        base, width = self._start[stage], _WEIGHTS[stage]
+
+        def call(step: str, fraction: float) -> None:
+            self.progress(f"{stage}: {step}", base + width * min(max(fraction, 0.0), 1.0))
+
+        return call
+
+    @contextmanager
+    def stage(self, name: str, failure: type[PipelineError]) -> Iterator[None]:
+        self.progress(name, self._start[name])
+        t0 = time.perf_counter()
+        try:
+            yield
+        except PipelineError:
+            raise
+        except Exception as exc:  # an unexpected OCC/gmsh/numpy failure: one sentence
+            raise failure(f"The {name} stage failed unexpectedly: "
+                          f"{type(exc).__name__}: {str(exc)[:300]}") from exc
+        if name != "verify":
+            self.stages[name] = {"seconds": time.perf_counter() - t0}

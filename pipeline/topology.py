@@ -1,0 +1,168 @@
+"""Combinatorial mesh helpers: edges, closedness, components, nesting, orientation.
+
+All functions are free functions over ``(vertices, faces)`` arrays and never
+modify their inputs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from .mesh import Mesh, signed_volume
+
+__all__ = [
+    "EdgeStats",
+    "edge_stats",
+    "face_components",
+    "Body",
+    "split_bodies",
+    "point_in_closed_mesh",
+]
+
+
+@dataclass(frozen=True)
+class EdgeStats:
+    """Edge incidence summary of a triangle mesh.
+
+    ``n_boundary`` edges have one face, ``n_nonmanifold`` more than two;
+    ``n_misoriented`` manifold edges are traversed in the same direction by both
+    faces (inconsistent winding). Closed and consistently oriented ⇔ all zero.
+    """
+
+    n_edges: int
+    n_boundary: int
+    n_nonmanifold: int
+    n_misoriented: int
+
+    @property
+    def is_closed(self) -> bool:
+        return self.n_boundary == 0 and self.n_nonmanifold == 0
+
+    @property
+    def is_closed_oriented(self) -> bool:
+        return self.is_closed and self.n_misoriented == 0
+
+
+def edge_stats(faces: np.ndarray) -> EdgeStats:
+    """Count boundary / non-manifold / misoriented edges of (m, 3) int faces."""
+    directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    undirected = np.sort(directed, axis=1)
+    uniq, inverse, counts = np.unique(
+        undirected, axis=0, return_inverse=True, return_counts=True
+    )
+    forward = (directed[:, 0] < directed[:, 1]).astype(np.int64)
+    n_forward = np.bincount(inverse.ravel(), weights=forward, minlength=len(uniq))
+    manifold = counts == 2
+    return EdgeStats(
+        n_edges=int(len(uniq)),
+        n_boundary=int((counts == 1).sum()),
+        n_nonmanifold=int((counts > 2).sum()),
+        n_misoriented=int((manifold & (n_forward != 1)).sum()),
+    )
+
+
+def face_components(n_vertices: int, faces: np.ndarray) -> tuple[int, np.ndarray]:
+    """Connected components through shared vertices.
+
+    Returns
+    -------
+    n_components : int
+    face_label : (m,) int64 component index per face
+    """
+    if len(faces) == 0:
+        return 0, np.zeros(0, dtype=np.int64)
+    rows = np.concatenate([faces[:, 0], faces[:, 1]])
+    cols = np.concatenate([faces[:, 1], faces[:, 2]])
+    graph = coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), (n_vertices,) * 2)
+    n, vertex_label = connected_components(graph, directed=False)
+    # Relabel so that only components that own faces count, ordered by first face.
+    face_label = vertex_label[faces[:, 0]]
+    _, first, dense = np.unique(face_label, return_index=True, return_inverse=True)
+    order = np.argsort(np.argsort(first))
+    return int(len(first)), order[dense].astype(np.int64)
+
+
+@dataclass(frozen=True)
+class Body:
+    """One solid body: an outer shell and the cavity shells inside it.
+
+    ``outer`` and each of ``cavities`` are face-index arrays into the parent
+    mesh; ``volume_mm3`` is outer volume minus cavity volumes (positive).
+    """
+
+    outer: np.ndarray
+    cavities: tuple[np.ndarray, ...]
+    volume_mm3: float
+
+
+def split_bodies(mesh: Mesh) -> list[Body]:
+    """Group the mesh's connected shells into bodies (outer shell + cavities).
+
+    A shell nested inside an odd number of other shells is a cavity of the
+    innermost shell containing it (parity of the nesting depth, evaluated by
+    ray casting). Shell orientation in the input does not matter: volumes are
+    taken as absolute values. Bodies are returned largest first.
+    """
+    n, label = face_components(mesh.n_vertices, mesh.faces)
+    shells = [np.flatnonzero(label == k) for k in range(n)]
+    tris = mesh.triangles
+    volumes = np.array([abs(signed_volume(tris[s])) for s in shells])
+    boxes = np.array([_bbox(tris[s]) for s in shells]).reshape(-1, 2, 3)
+    parent = np.full(n, -1)
+    depth = np.zeros(n, dtype=int)
+    order = np.argsort(-volumes)
+    for i in order:
+        probe = tris[shells[i][0]].mean(axis=0)
+        containing = [
+            j
+            for j in order
+            if j != i
+            and volumes[j] > volumes[i]
+            and np.all(boxes[j, 0] <= boxes[i, 0])
+            and np.all(boxes[j, 1] >= boxes[i, 1])
+            and point_in_closed_mesh(probe, tris[shells[j]])
+        ]
+        depth[i] = len(containing)
+        if containing:
+            parent[i] = min(containing, key=lambda j: volumes[j])
+    bodies: list[Body] = []
+    for i in order:
+        if depth[i] % 2:
+            continue
+        cavities = tuple(shells[c] for c in order if parent[c] == i and depth[c] % 2)
+        vol = volumes[i] - sum(volumes[c] for c in order if parent[c] == i and depth[c] % 2)
+        bodies.append(Body(outer=shells[i], cavities=cavities, volume_mm3=float(vol)))
+    return bodies
+
+
+def point_in_closed_mesh(point: np.ndarray, triangles: np.ndarray) -> bool:
+    """Parity ray test: is ``point`` (3,) inside the closed (k, 3, 3) triangle set?
+
+    Casts a ray in a fixed irrational direction (avoids hitting edges of
+    axis-aligned voxel meshes) and counts Möller–Trumbore intersections.
+    """
+    direction = np.array([0.5773502691896258, 0.5773502691896258, 0.5773502691896258])
+    direction = direction + np.array([0.0123, -0.0071, 0.0])
+    direction /= np.linalg.norm(direction)
+    v0, v1, v2 = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    e1, e2 = v1 - v0, v2 - v0
+    p = np.cross(direction, e2)
+    det = np.einsum("ij,ij->i", e1, p)
+    ok = np.abs(det) > 1e-18
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    s = point - v0
+    u = np.einsum("ij,ij->i", s, p) * inv
+    q = np.cross(s, e1)
+    v = (q @ direction) * inv
+    t = np.einsum("ij,ij->i", e2, q) * inv
+    hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
+    return bool(hit.sum() % 2 == 1)
+
+
+def _bbox(triangles: np.ndarray) -> np.ndarray:
+    pts = triangles.reshape(-1, 3)
+    return np.stack([pts.min(axis=0), pts.max(axis=0)])
