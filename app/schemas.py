@@ -48,6 +48,7 @@ class JobOut(BaseModel):
     finished_at: datetime | None
     stages: list[StageOut]
     attempts: int
+    worker: str | None
     url: str
 
 
@@ -75,6 +76,6 @@ def job_out(request: Request, job: JobView) -> JobOut:
         finished_at=job.finished_at,
         stages=[StageOut(name=s.stage, started_at=s.started_at, finished_at=s.finished_at,
                          seconds=s.seconds) for s in job.stages],
-        attempts=job.attempts,
+        attempts=job.attempts, worker=job.worker,
         url=str(request.url_for("get_job", job_id=job.id)),
     )

@@ -51,6 +51,7 @@ class JobView:
     params: dict[str, Any]
     inputs: dict[str, Any]
     task_id: str | None
+    worker: str | None
     attempts: int
     created_at: datetime
     started_at: datetime | None
@@ -69,7 +70,8 @@ def _view(job: Job) -> JobView:
         id=job.id, status=JobStatus(job.status), stage=job.stage, fraction=job.fraction,
         error_code=job.error_code, error_message=job.error_message,
         params=dict(job.params or {}), inputs=dict(job.inputs or {}), task_id=job.task_id,
-        attempts=job.attempts, created_at=job.created_at, started_at=job.started_at,
+        worker=job.worker, attempts=job.attempts, created_at=job.created_at,
+        started_at=job.started_at,
         finished_at=job.finished_at,
         artifacts=tuple(
             ArtifactView(a.name, a.size, a.media_type, a.sha256, a.created_at)
@@ -139,13 +141,14 @@ class Ledger:
         with self._session() as session:
             session.execute(update(Job).where(Job.id == job_id).values(task_id=task_id))
 
-    def start_attempt(self, job_id: str) -> JobView:
+    def start_attempt(self, job_id: str, *, worker: str | None = None) -> JobView:
         """queued|running -> running, a new attempt with fresh progress."""
         now = utcnow()
         with self._session() as session:
             self._transition(
                 session, job_id, JobStatus.RUNNING,
                 attempts=Job.attempts + 1, started_at=now, stage=None, fraction=0.0,
+                worker=worker,
             )
         return self.get(job_id)  # type: ignore[return-value]
 

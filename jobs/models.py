@@ -61,6 +61,8 @@ class Job(Base):
     params: Mapped[dict[str, Any]] = mapped_column(JSON)
     inputs: Mapped[dict[str, Any]] = mapped_column(JSON)
     task_id: Mapped[str | None] = mapped_column(String(64))
+    #: ``hostname:pid`` of the process running the current attempt
+    worker: Mapped[str | None] = mapped_column(String(255))
     attempts: Mapped[int] = mapped_column(Integer, default=0)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), index=True)
     started_at: Mapped[datetime | None] = mapped_column(UTCDateTime())

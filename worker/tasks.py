@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import logging
 import os
+import socket
 from typing import Any
 
 from celery import Task
@@ -106,11 +107,11 @@ def _reconstruct(rt: Runtime, job_id: str) -> None:
         _fail(rt, job_id, "worker_lost", "The job crashed its worker too many times.")
         return
     try:
-        job = rt.ledger.start_attempt(job_id)
+        job = rt.ledger.start_attempt(job_id, worker=f"{socket.gethostname()}:{os.getpid()}")
     except IllegalTransition:
         jlog.info("job was finished or cancelled before it started")
         return
-    jlog.info("job started", extra={"attempt": job.attempts})
+    jlog.info("job started (attempt %d)", job.attempts)
     try:
         _run(rt, job)
     except JobCancelled:

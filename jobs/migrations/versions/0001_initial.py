@@ -30,6 +30,7 @@ def upgrade() -> None:
         sa.Column("params", sa.JSON, nullable=False),
         sa.Column("inputs", sa.JSON, nullable=False),
         sa.Column("task_id", sa.String(64), nullable=True),
+        sa.Column("worker", sa.String(255), nullable=True),
         sa.Column("attempts", sa.Integer, nullable=False),
         sa.Column("created_at", TS, nullable=False),
         sa.Column("started_at", TS, nullable=True),

@@ -1,0 +1,230 @@
+"""Implementations of the ``to2cad`` sub-commands (heavy imports stay inside them)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+log = logging.getLogger("to2cad.cli")
+
+EXIT_OK, EXIT_FAILURE, EXIT_INVALID_INPUT = 0, 1, 2
+WORKER_STOP_TIMEOUT_S = 20.0
+
+
+def _error(message: str) -> None:
+    print(f"to2cad: error: {message}", file=sys.stderr)
+
+
+# -- reconstruct -------------------------------------------------------------
+
+
+def reconstruct(args: argparse.Namespace) -> int:
+    from jobs.params import InvalidParams, validate_params
+    from pipeline.errors import InvalidInput, PipelineError
+
+    try:
+        job_params = validate_params({
+            "strategy": args.strategy, "units": args.units,
+            "thickness_scale": args.thickness_scale, "target_faces": args.target_faces,
+            "fea_order": args.fea_order, "fea_element_size_mm": args.fea_element_size_mm,
+        })
+        inputs = _read_inputs(args)
+    except InvalidParams as exc:
+        _error(f"invalid_params: {exc.message} {exc.details[0]['msg'] if exc.details else ''}")
+        return EXIT_INVALID_INPUT
+    except OSError as exc:
+        _error(f"cannot read input: {exc.strerror or exc}: {exc.filename}")
+        return EXIT_INVALID_INPUT
+    try:
+        output = _run_with_progress(inputs, job_params.pipeline_kwargs(), quiet=args.quiet)
+    except InvalidInput as exc:
+        _error(f"{exc.code}: {exc.message}")
+        return EXIT_INVALID_INPUT
+    except PipelineError as exc:
+        _error(f"{exc.code}: {exc.message}")
+        return EXIT_FAILURE
+    except KeyboardInterrupt:
+        _error("interrupted")
+        return EXIT_FAILURE
+    try:
+        written = _write_outputs(args.out, output.artifacts)
+    except OSError as exc:
+        _error(f"cannot write outputs to {args.out}: {exc}")
+        return EXIT_FAILURE
+    for path in written:
+        print(path)
+    return EXIT_OK
+
+
+def _read_inputs(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+    from pipeline.run import JobInputs
+
+    def optional(path: Path | None) -> bytes | None:
+        return path.read_bytes() if path is not None else None
+
+    return JobInputs(
+        model=args.input.read_bytes(), model_filename=args.input.name,
+        design_space=optional(args.design_space), non_design=optional(args.non_design),
+        load_case=optional(args.load_case),
+    )
+
+
+def _run_with_progress(inputs, params_kwargs: dict, *, quiet: bool):  # type: ignore[no-untyped-def]
+    from tqdm import tqdm
+
+    from pipeline.params import ReconstructParams
+    from pipeline.run import run_pipeline
+
+    params = ReconstructParams(**params_kwargs)
+    with tqdm(total=100, unit="%", disable=quiet, file=sys.stderr,
+              bar_format="{desc:<12} {percentage:3.0f}%|{bar}| {elapsed}") as bar:
+
+        def on_progress(stage: str, fraction: float) -> None:
+            bar.set_description_str(stage)
+            bar.update(max(0.0, 100.0 * fraction - bar.n))
+
+        output = run_pipeline(inputs, params, on_progress=on_progress)
+        bar.set_description_str("done")
+        bar.update(100.0 - bar.n)
+    return output
+
+
+def _write_outputs(out_dir: Path, artifacts: dict[str, bytes]) -> list[Path]:
+    """Write each artifact atomically (temp file + rename) into ``out_dir``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, data in artifacts.items():
+        target = out_dir / Path(name).name
+        fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=".tmp-", suffix=".part")
+        try:
+            with os.fdopen(fd, "wb") as handle:
+                handle.write(data)
+            os.replace(tmp, target)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        written.append(target)
+    return written
+
+
+# -- services ----------------------------------------------------------------
+
+
+def migrate() -> int:
+    from jobs.runtime import open_runtime
+    from jobs.settings import get_settings
+
+    open_runtime(get_settings())
+    return EXIT_OK
+
+
+def api(host: str, port: int) -> int:
+    import uvicorn
+
+    from app.main import create_app
+    from jobs.runtime import open_runtime
+    from jobs.settings import get_settings
+
+    settings = get_settings()
+    open_runtime(settings)  # migrate before accepting connections
+    uvicorn.run(create_app(settings), host=host, port=port, log_level=settings.log_level.lower(),
+                timeout_graceful_shutdown=5)
+    return EXIT_OK
+
+
+def worker(concurrency: int | None, loglevel: str, hostname: str | None) -> int:
+    from worker.celery_app import app, settings
+
+    argv = ["worker", f"--loglevel={loglevel}", "-Q", settings.queue_name,
+            "--without-gossip", "--without-mingle"]
+    if concurrency is not None:
+        argv.append(f"--concurrency={concurrency}")
+    if hostname is not None:
+        argv.append(f"--hostname={hostname}")
+    app.worker_main(argv)
+    return EXIT_OK
+
+
+def serve(host: str, port: int) -> int:
+    """API in this process, one worker subprocess (restarted if it dies) on the same broker."""
+    from jobs.settings import get_settings
+
+    settings = get_settings()
+    _recover_orphaned_jobs(settings)
+    supervisor = WorkerSupervisor(settings.log_level)
+    supervisor.start()
+    try:
+        return api(host, port)
+    finally:
+        supervisor.stop()
+
+
+def _recover_orphaned_jobs(settings) -> None:  # type: ignore[no-untyped-def]
+    """Embedded mode: re-enqueue jobs left ``running`` by a dead worker.
+
+    The filesystem broker removes a message when a worker takes it, so a worker
+    killed mid-job cannot get it back the way Redis's visibility timeout does;
+    with a single embedded worker, every ``running`` job at start-up is orphaned.
+    """
+    if not settings.is_embedded_broker:
+        return
+    from jobs.queue import enqueue_reconstruct, make_celery
+    from jobs.runtime import open_runtime
+    from jobs.states import JobStatus
+
+    runtime = open_runtime(settings)
+    jobs, _ = runtime.ledger.list(status=JobStatus.RUNNING, limit=1000)
+    celery = make_celery(settings)
+    for job in jobs:
+        log.warning("re-enqueuing orphaned job %s", job.id)
+        enqueue_reconstruct(celery, job.id)
+
+
+class WorkerSupervisor:
+    """Runs one ``to2cad worker`` subprocess and restarts it if it dies."""
+
+    def __init__(self, loglevel: str) -> None:
+        self.loglevel = loglevel
+        self.process: subprocess.Popen[bytes] | None = None
+        self._stopping = threading.Event()
+        self._thread = threading.Thread(target=self._watch, name="worker-supervisor", daemon=True)
+
+    def _spawn(self) -> None:
+        command = [sys.executable, "-m", "cli.main", "worker", "--concurrency", "1",
+                   "--loglevel", self.loglevel, "--hostname", f"embedded-{os.getpid()}@%h"]
+        # Same process group as ``serve``: a signal to the group stops both.
+        self.process = subprocess.Popen(command)
+        log.info("started worker pid %s", self.process.pid)
+
+    def start(self) -> None:
+        self._spawn()
+        self._thread.start()
+
+    def _watch(self) -> None:
+        while not self._stopping.wait(1.0):
+            if self.process is not None and self.process.poll() is not None:
+                log.warning("worker exited with %s; restarting", self.process.returncode)
+                from jobs.settings import get_settings
+                _recover_orphaned_jobs(get_settings())
+                self._spawn()
+
+    def stop(self) -> None:
+        self._stopping.set()
+        process = self.process
+        if process is None or process.poll() is not None:
+            return
+        process.send_signal(signal.SIGTERM)  # Celery warm shutdown
+        deadline = time.monotonic() + WORKER_STOP_TIMEOUT_S
+        while process.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        if process.poll() is None:
+            process.kill()
+            process.wait()

@@ -1,0 +1,73 @@
+"""The ``to2cad`` console script.
+
+``reconstruct`` runs the pipeline in-process (no server, no broker); ``serve``
+runs the API plus one embedded worker subprocess on the same broker; ``api``
+and ``worker`` are the two halves of the distributed deployment. Exit codes of
+``reconstruct``: 0 success, 2 invalid input (one line on stderr), 1 other failures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from cli import commands
+
+STRATEGIES = ("auto", "faceted", "polygonal", "analytical")
+UNITS = ("mm", "m", "in")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="to2cad", description="Topology-optimisation STL to STEP, GLB and FEA meshes.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    rec = sub.add_parser("reconstruct", help="run the whole pipeline in-process")
+    rec.add_argument("input", type=Path, help="the STL (TO result)")
+    rec.add_argument("--out", "-o", type=Path, required=True, help="output directory")
+    rec.add_argument("--strategy", choices=STRATEGIES, default="auto")
+    rec.add_argument("--units", choices=UNITS, default="mm", help="units of the input")
+    rec.add_argument("--design-space", type=Path, help="design-space STL")
+    rec.add_argument("--non-design", type=Path, help="non-design STL")
+    rec.add_argument("--load-case", type=Path, help="load case JSON")
+    rec.add_argument("--thickness-scale", type=float, default=1.0)
+    rec.add_argument("--target-faces", type=int, default=3000)
+    rec.add_argument("--fea-order", type=int, choices=(1, 2), default=1)
+    rec.add_argument("--fea-element-size-mm", type=float, default=None)
+    rec.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+
+    for name, text in (("serve", "API + web page + one embedded worker"),
+                       ("api", "the API alone (distributed mode)")):
+        srv = sub.add_parser(name, help=text)
+        srv.add_argument("--host", default="127.0.0.1")
+        srv.add_argument("--port", type=int, default=8000)
+
+    wrk = sub.add_parser("worker", help="a Celery worker (distributed mode)")
+    wrk.add_argument("--concurrency", "-c", type=int, default=None,
+                     help="worker processes (default: one per CPU core)")
+    wrk.add_argument("--loglevel", "-l", default="INFO")
+    wrk.add_argument("--hostname", "-n", default=None, help="Celery node name")
+
+    sub.add_parser("migrate", help="apply the ledger's database migrations and exit")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.command == "reconstruct":
+        return commands.reconstruct(args)
+    if args.command == "serve":
+        return commands.serve(args.host, args.port)
+    if args.command == "api":
+        return commands.api(args.host, args.port)
+    if args.command == "worker":
+        return commands.worker(args.concurrency, args.loglevel, args.hostname)
+    if args.command == "migrate":
+        return commands.migrate()
+    raise AssertionError(args.command)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

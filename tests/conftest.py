@@ -1,0 +1,97 @@
+"""Shared fixtures: real PostgreSQL / Redis per test session, corpus files, settings.
+
+PostgreSQL: a fresh database per session (created from the ``test`` database,
+dropped afterwards). Redis: a dedicated database number, flushed before and
+after. Both skip (with the reason) if the service is not running; ``.ci/run``
+starts them.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+DATA_DIR = REPO / "tests" / "data"
+SHARED_CORPUS = Path("/work/shared/corpus")
+
+PG_ADMIN_URL = os.environ.get("TO2CAD_TEST_PG_ADMIN_URL", "postgresql://postgres@127.0.0.1:5432/test")
+REDIS_TEST_URL = os.environ.get("TO2CAD_TEST_REDIS_URL", "redis://127.0.0.1:6379/13")
+
+
+def corpus_file(name: str) -> Path:
+    """A corpus case from tests/data, falling back to the shared corpus folder."""
+    for folder in (DATA_DIR, SHARED_CORPUS):
+        if (folder / name).is_file():
+            return folder / name
+    pytest.skip(f"corpus file {name} not found in {DATA_DIR} or {SHARED_CORPUS}")
+
+
+@pytest.fixture(scope="session")
+def knuckle_stl() -> Path:
+    return corpus_file("sktopt_steering_knuckle.stl")
+
+
+@pytest.fixture(scope="session")
+def postgres_admin_url() -> str:
+    psycopg = pytest.importorskip("psycopg")
+    try:
+        with psycopg.connect(PG_ADMIN_URL, connect_timeout=3):
+            pass
+    except psycopg.OperationalError as exc:
+        pytest.skip(f"PostgreSQL not reachable at {PG_ADMIN_URL}: {exc}")
+    return PG_ADMIN_URL
+
+
+@pytest.fixture(scope="session")
+def postgres_url(postgres_admin_url: str) -> Iterator[str]:
+    """URL of a fresh, empty PostgreSQL database, dropped after the session."""
+    import psycopg
+
+    name = f"to2cad_test_{uuid.uuid4().hex[:10]}"
+    with psycopg.connect(postgres_admin_url, autocommit=True) as conn:
+        conn.execute(f'CREATE DATABASE "{name}"')
+    base = postgres_admin_url.rsplit("/", 1)[0]
+    yield f"{base}/{name}"
+    with psycopg.connect(postgres_admin_url, autocommit=True) as conn:
+        conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+@pytest.fixture(scope="session")
+def redis_url() -> Iterator[str]:
+    """A dedicated Redis database number, flushed before and after the session."""
+    redis = pytest.importorskip("redis")
+    client = redis.Redis.from_url(REDIS_TEST_URL, socket_connect_timeout=3)
+    try:
+        client.ping()
+    except redis.exceptions.ConnectionError as exc:
+        pytest.skip(f"Redis not reachable at {REDIS_TEST_URL}: {exc}")
+    client.flushdb()
+    yield REDIS_TEST_URL
+    client.flushdb()
+    client.close()
+
+
+@pytest.fixture
+def data_dir(tmp_path: Path) -> Path:
+    folder = tmp_path / "data"
+    folder.mkdir()
+    return folder
+
+
+@pytest.fixture
+def sqlite_settings(data_dir: Path):  # type: ignore[no-untyped-def]
+    from jobs.settings import Settings
+
+    return Settings(data_dir=data_dir)
+
+
+def copy_to(tmp_path: Path, source: Path) -> Path:
+    target = tmp_path / source.name
+    shutil.copyfile(source, target)
+    return target
