@@ -13,6 +13,7 @@ from jobs.ledger import JobView
 
 class Progress(BaseModel):
     stage: str | None
+    step: str | None = None
     fraction: float
 
 
@@ -60,12 +61,19 @@ class JobList(BaseModel):
     next_offset: int | None
 
 
+def _progress(job: JobView) -> Progress:
+    stage, step = job.stage, None
+    if stage is not None and ":" in stage:
+        stage, step = (part.strip() for part in stage.split(":", 1))
+    return Progress(stage=stage, step=step, fraction=round(job.fraction, 4))
+
+
 def job_out(request: Request, job: JobView) -> JobOut:
     error = (ErrorInfo(code=job.error_code, message=job.error_message or job.error_code)
              if job.error_code and job.status.value in ("failed", "cancelled") else None)
     return JobOut(
         id=job.id, status=job.status.value,
-        progress=Progress(stage=job.stage, fraction=round(job.fraction, 4)),
+        progress=_progress(job),
         error=error,
         artifacts=[
             ArtifactOut(name=a.name, size=a.size, media_type=a.media_type, sha256=a.sha256,

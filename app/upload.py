@@ -55,6 +55,7 @@ class MultipartUpload:
         self._header_field = b""
         self._header_value = b""
         self._headers: dict[bytes, bytes] = {}
+        self._ended = False
 
     def __enter__(self) -> MultipartUpload:
         return self
@@ -84,8 +85,9 @@ class MultipartUpload:
             parser.finalize()
         except MultipartParseError as exc:
             raise ApiError(422, "invalid_request", f"Malformed multipart body: {exc}") from exc
-        if self._current is not None:
-            raise ApiError(422, "invalid_request", "The multipart body ended inside a part.")
+        if self._current is not None or not self._ended:
+            raise ApiError(422, "invalid_request",
+                           "The multipart body is incomplete (no closing boundary).")
         return self.parts
 
     # -- parser callbacks ----------------------------------------------------
@@ -95,8 +97,11 @@ class MultipartUpload:
             "on_part_begin": self._on_part_begin, "on_header_field": self._on_header_field,
             "on_header_value": self._on_header_value, "on_header_end": self._on_header_end,
             "on_headers_finished": self._on_headers_finished, "on_part_data": self._on_part_data,
-            "on_part_end": self._on_part_end,
+            "on_part_end": self._on_part_end, "on_end": self._on_end,
         }
+
+    def _on_end(self) -> None:
+        self._ended = True
 
     def _on_part_begin(self) -> None:
         self._headers = {}

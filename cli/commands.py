@@ -105,6 +105,7 @@ def _write_outputs(out_dir: Path, artifacts: dict[str, bytes]) -> list[Path]:
         target = out_dir / Path(name).name
         fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=".tmp-", suffix=".part")
         try:
+            os.fchmod(fd, 0o644)
             with os.fdopen(fd, "wb") as handle:
                 handle.write(data)
             os.replace(tmp, target)

@@ -60,6 +60,14 @@ class JobView:
     stages: tuple[StageView, ...] = field(default=())
 
 
+DONE_STAGE = "done"
+
+
+def stage_name(stage: str) -> str:
+    """The stage part of a progress label: ``"export: gmsh"`` -> ``"export"``."""
+    return stage.split(":", 1)[0].strip()
+
+
 def new_job_id() -> str:
     return uuid.uuid4().hex
 
@@ -155,9 +163,11 @@ class Ledger:
     def record_progress(self, job_id: str, stage: str, fraction: float) -> JobStatus | None:
         """Store progress of a running job; returns the job's status afterwards.
 
-        A change of ``stage`` closes the previous stage's timing and opens the
-        next. Nothing is written unless the job is running (a cancelled job
-        keeps its final state), which the caller sees in the returned status.
+        ``stage`` is a pipeline stage, optionally with a sub-step
+        (``"prepare: decimate"``); a change of the stage part closes the
+        previous stage's timing and opens the next. Nothing is written unless
+        the job is running (a cancelled job keeps its final state), which the
+        caller sees in the returned status.
         """
         fraction = min(max(float(fraction), 0.0), 1.0)
         now = utcnow()
@@ -167,10 +177,12 @@ class Ledger:
                 return None
             if job.status != JobStatus.RUNNING.value:
                 return JobStatus(job.status)
-            if job.stage != stage:
+            top = stage_name(stage)
+            if job.stage is None or stage_name(job.stage) != top:
                 _close_open_stages(session, job_id, now)
-                session.add(StageEvent(job_id=job_id, attempt=job.attempts, stage=stage,
-                                       started_at=now))
+                if top != DONE_STAGE:
+                    session.add(StageEvent(job_id=job_id, attempt=job.attempts, stage=top,
+                                           started_at=now))
             job.stage, job.fraction, job.updated_at = stage, fraction, now
             return JobStatus.RUNNING
 

@@ -20,7 +20,6 @@ from jobs.tasks import RECONSTRUCT_TASK
 
 
 def make_celery(settings: Settings, *, include: Sequence[str] = ()) -> Celery:
-    settings.ensure_directories()
     app = Celery("to2cad", include=list(include))
     queue = settings.queue_name
     app.conf.update(

@@ -112,7 +112,14 @@ class Settings(BaseSettings):
     def broker_transport_options(self) -> dict[str, Any]:
         """Options for kombu: the visibility timeout, plus folders for the embedded broker."""
         options: dict[str, Any] = {"visibility_timeout": self.broker_visibility_timeout_s}
-        if self.is_embedded_broker:
+        if not self.is_embedded_broker:
+            # Redis: sweep for messages of dead workers every few seconds, not every ~100 s
+            # (kombu's default is interval 10 s x throttle 10).
+            options.update(
+                unacked_restore_interval=max(1, min(10, int(self.broker_visibility_timeout_s / 5))),
+                unacked_restore_throttle=1,
+            )
+        else:
             queue_dir = self.broker_dir / "queue"
             options.update(
                 data_folder_in=str(queue_dir),

@@ -25,6 +25,8 @@ AREAS: tuple[Area, ...] = ("inputs", "artifacts")
 _SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
 _JOB_ID = re.compile(r"^[0-9a-f]{32}$")
 _CHUNK = 1 << 20
+#: mkstemp creates 0600 files; published artifacts are world-readable like any other file
+FILE_MODE = 0o644
 
 MEDIA_TYPES: dict[str, str] = {
     ".step": "model/step",
@@ -116,6 +118,7 @@ class LocalStorage(Storage):
         digest = hashlib.sha256(data).hexdigest()
         fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=".tmp-", suffix=".part")
         try:
+            os.fchmod(fd, FILE_MODE)
             with os.fdopen(fd, "wb") as handle:
                 handle.write(data)
                 handle.flush()
@@ -140,6 +143,7 @@ class LocalStorage(Storage):
                 pass  # another filesystem: fall back to copy + replace
         fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=".tmp-", suffix=".part")
         try:
+            os.fchmod(fd, FILE_MODE)
             with os.fdopen(fd, "wb") as out, open(source, "rb") as src:
                 shutil.copyfileobj(src, out, _CHUNK)
                 out.flush()

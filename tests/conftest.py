@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import tempfile
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
@@ -19,6 +20,12 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 DATA_DIR = REPO / "tests" / "data"
 SHARED_CORPUS = Path("/work/shared/corpus")
+
+def pytest_configure(config: pytest.Config) -> None:
+    # Importing worker.celery_app reads the settings from the environment; keep every
+    # test process (and the subprocesses it starts) out of the working directory.
+    os.environ["TO2CAD_DATA_DIR"] = tempfile.mkdtemp(prefix="to2cad-test-data-")
+
 
 PG_ADMIN_URL = os.environ.get("TO2CAD_TEST_PG_ADMIN_URL", "postgresql://postgres@127.0.0.1:5432/test")
 REDIS_TEST_URL = os.environ.get("TO2CAD_TEST_REDIS_URL", "redis://127.0.0.1:6379/13")

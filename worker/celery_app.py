@@ -22,4 +22,5 @@ app = make_celery(settings, include=["worker.tasks"])
 @worker_init.connect
 def _migrate_on_start(**_: Any) -> None:
     configure_logging(settings.log_level)
+    settings.ensure_directories()
     migrate(make_engine(settings.effective_database_url), lock_dir=settings.data_dir)

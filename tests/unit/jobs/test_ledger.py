@@ -165,3 +165,14 @@ def test_transition_table() -> None:
     assert not is_legal(JobStatus.SUCCEEDED, JobStatus.RUNNING)
     assert not is_legal(JobStatus.QUEUED, JobStatus.SUCCEEDED)
     assert not JobStatus.RUNNING.is_terminal and JobStatus.CANCELLED.is_terminal
+
+
+def test_sub_steps_are_timed_under_their_stage(ledger: Ledger) -> None:
+    job_id = _new(ledger)
+    ledger.start_attempt(job_id)
+    for label in ("ingest", "prepare", "prepare: repair", "prepare: decimate", "export",
+                  "export: gmsh", "done"):
+        ledger.record_progress(job_id, label, 0.5)
+    job = ledger.finish(job_id, JobStatus.SUCCEEDED)
+    assert [s.stage for s in job.stages] == ["ingest", "prepare", "export"]
+    assert job.stage == "done"

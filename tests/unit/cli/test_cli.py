@@ -1,0 +1,62 @@
+"""``to2cad`` in-process: argument parsing and the exit-code contract (0 / 2 / 1)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from cli.main import build_parser, main
+from tests.integration.samples import bad_inputs, box_stl
+
+EXPECTED = {"model.step", "preview.glb", "mesh.msh", "mesh.inp", "mesh.vtu", "report.json"}
+
+
+def test_parser_defaults() -> None:
+    args = build_parser().parse_args(["reconstruct", "in.stl", "--out", "o"])
+    assert (args.strategy, args.units, args.thickness_scale, args.target_faces) == (
+        "auto", "mm", 1.0, 3000)
+    assert build_parser().parse_args(["serve"]).port == 8000
+    assert build_parser().parse_args(["worker", "-c", "2"]).concurrency == 2
+
+
+def test_success_writes_every_artifact(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    model = tmp_path / "box.stl"
+    model.write_bytes(box_stl())
+    out = tmp_path / "out"
+    assert main(["reconstruct", str(model), "--out", str(out), "--quiet"]) == 0
+    assert {p.name for p in out.iterdir()} == EXPECTED
+    assert json.loads((out / "report.json").read_text())["valid_solid"] is True
+    assert (out / "model.step").read_bytes().startswith(b"ISO-10303-21")
+
+
+@pytest.mark.parametrize("case", ["empty", "png", "nan"])
+def test_invalid_input_exits_2_with_one_line(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                             case: str) -> None:
+    data, _, code = bad_inputs()[case]
+    model = tmp_path / "bad.stl"
+    model.write_bytes(data)
+    assert main(["reconstruct", str(model), "--out", str(tmp_path / "o"), "-q"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and code in err[0] and "Traceback" not in err[0]
+    assert not (tmp_path / "o").exists()
+
+
+def test_missing_file_and_bad_option_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    assert main(["reconstruct", str(tmp_path / "nope.stl"), "--out", str(tmp_path)]) == 2
+    assert main(["reconstruct", str(tmp_path / "nope.stl"), "--out", str(tmp_path),
+                 "--target-faces", "1"]) == 2
+    assert "invalid_params" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:
+        main(["reconstruct", "x.stl", "--out", "o", "--strategy", "magic"])
+    assert info.value.code == 2
+
+
+def test_not_yet_supported_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    model = tmp_path / "box.stl"
+    model.write_bytes(box_stl())
+    assert main(["reconstruct", str(model), "--out", str(tmp_path / "o"), "-q",
+                 "--thickness-scale", "1.3"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not_yet_supported" in err[0]
