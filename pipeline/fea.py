@@ -30,7 +30,8 @@ from .tolerances import FEA_MIN_SICN_ORDER2, FEA_MIN_SIZE_FRACTION
 __all__ = ["FeaMesh", "fea_mesh", "surface_mesh_ok"]
 
 _GMSH_LOCK = threading.Lock()
-_TET4, _TET10, _TRI3, _TRI6 = 4, 11, 2, 9
+_TET4, _TET10 = 4, 11
+_ALGO_DELAUNAY, _ALGO_HXT = 1, 10
 
 
 @dataclass(frozen=True)
@@ -55,10 +56,13 @@ def surface_mesh_ok(step: bytes, element_size_mm: float) -> tuple[bool, str]:
     def body(tmp: str) -> tuple[bool, str]:
         import gmsh
 
-        _load(gmsh, step, tmp, element_size_mm)
+        try:
+            _load(gmsh, step, tmp, element_size_mm)
+        except Exception as exc:  # gmsh raises plain Exception with its log line
+            return False, f"gmsh could not import the STEP: {exc}"
         try:
             gmsh.model.mesh.generate(2)
-        except Exception as exc:  # gmsh raises plain Exception with its log line
+        except Exception as exc:
             return False, f"gmsh surface mesh failed: {exc}"
         n_tri = sum(len(t) for t in gmsh.model.mesh.getElements(2)[1])
         if n_tri == 0:
@@ -104,11 +108,18 @@ def fea_mesh(
         _call(on_step, "gmsh 2D", 0.0)
         _generate(gmsh, 2)
         _call(on_step, "gmsh 3D", 0.3)
-        _generate(gmsh, 3)
+        try:
+            _generate(gmsh, 3)
+            algorithm = "HXT"
+        except ExportFailed:
+            gmsh.model.mesh.clear()
+            gmsh.option.setNumber("Mesh.Algorithm3D", _ALGO_DELAUNAY)
+            _generate(gmsh, 3)
+            algorithm = "Delaunay"
         _call(on_step, "gmsh optimise", 0.7)
         gmsh.model.mesh.optimize("")
         stats: dict[str, Any] = {"element_size_mm": element_size_mm, "order_requested": order,
-                                 "warnings": []}
+                                 "algorithm_3d": algorithm, "warnings": []}
         if order == 2:
             gmsh.model.mesh.setOrder(2)
             sicn = _qualities(gmsh, _TET10)
@@ -166,7 +177,9 @@ def _load(gmsh, step: bytes, tmp: str, size_mm: float) -> None:  # noqa: ANN001
     gmsh.option.setNumber("Mesh.MeshSizeMax", size_mm)
     gmsh.option.setNumber("Mesh.MeshSizeMin", size_mm * FEA_MIN_SIZE_FRACTION)
     gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
-    gmsh.option.setNumber("Mesh.Algorithm3D", 1)  # Delaunay
+    # HXT gave min SICN 0.14 where Delaunay gave 0.008 on a faceted corpus part.
+    gmsh.option.setNumber("Mesh.Algorithm3D", _ALGO_HXT)
+    gmsh.option.setNumber("General.NumThreads", 1)  # one worker per core (DESIGN §6)
     gmsh.option.setNumber("Mesh.ElementOrder", 1)
 
 

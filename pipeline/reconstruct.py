@@ -130,43 +130,52 @@ def reconstruct(
 
 def _faceted(mesh: Mesh, bodies: Sequence[Body], input_mesh: Mesh,
              progress: ProgressFn) -> Reconstruction:
+    """Faceted solid; candidates in order of preference, judged after a STEP round trip.
+
+    1. the topological build with coplanar faces merged (fewest faces);
+    2. the same build, one face per triangle (merging can break validity);
+    3. the triangles sewn with BRepBuilderAPI_Sewing (if the direct build fails).
+    """
     warnings: list[str] = []
     progress("build", 0.0)
-    shape = faceted_solid(mesh, bodies)
-    built = check_shape(shape)
-    method = "topological"
-    if not (built.valid and built.closed and built.n_solids == len(bodies)):
-        warnings.append("direct faceted build was not a valid closed solid; sewed instead")
-        shape, method = sewn_solid(mesh, bodies), "sewing"
-    shape = fix_orientation(shape)
-    progress("unify", 0.15)
-    candidates = [("unified", unify_faces(shape)), ("one face per triangle", shape)]
+    built = fix_orientation(faceted_solid(mesh, bodies))
+    n_built = mesh.n_faces
+    progress("unify", 0.1)
+    candidates: list[tuple[str, Callable[[], Any]]] = [
+        ("merged coplanar faces", lambda: unify_faces(built)),
+        ("one face per triangle", lambda: built),
+        ("sewn triangles", lambda: fix_orientation(sewn_solid(mesh, bodies))),
+    ]
     chosen = None
-    for k, (label, candidate) in enumerate(candidates):
-        progress("step write", 0.25 + 0.25 * k)
-        step = write_step(candidate, product_name="to2cad_faceted")
-        progress("re-read", 0.35 + 0.25 * k)
+    for k, (label, make) in enumerate(candidates):
+        shape = make()
+        progress("step write", 0.2 + 0.2 * k)
+        step = write_step(shape, product_name="to2cad_faceted")
+        progress("re-read", 0.3 + 0.2 * k)
         reread = read_step(step)
         check = check_shape(reread)
-        if _solid_ok(check, len(bodies)) or chosen is None:
+        if chosen is None or _solid_ok(check, len(bodies)):
             chosen = (label, step, reread, check)
         if _solid_ok(check, len(bodies)):
             break
-        warnings.append(f"{label} STEP did not re-read as valid closed solids")
+        warnings.append(f"{label}: the STEP did not re-read as {len(bodies)} valid closed "
+                        f"solid(s) (valid={check.valid}, solids={check.n_solids}, "
+                        f"free edges={check.n_free_edges})")
     assert chosen is not None
     label, step, reread, check = chosen
-    progress("gates", 0.8)
+    progress("tessellate", 0.8)
     diag = input_mesh.bbox_diagonal_mm
     surface = tessellate(reread, TESSELLATION_DEFLECTION_FRACTION * diag)
+    progress("distance", 0.83)
     distance = two_sided_distance(input_mesh, surface)
     progress("gmsh surface gate", 0.9)
     gmsh_ok, gmsh_msg = surface_mesh_ok(step, FEA_ELEMENT_SIZE_FRACTION * diag)
     gates = _gates(check, len(bodies), input_mesh, distance, gmsh_ok, gmsh_msg)
     report = {
-        "build_method": method,
-        "n_faces_before_unify": built.n_faces,
-        "faces_merged": label == "unified",
+        "variant": label,
+        "n_faces_before_merge": n_built,
         "n_faces": check.n_faces,
+        "step_bytes": len(step),
         "gates": gates,
         "warnings": warnings,
     }
