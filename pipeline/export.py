@@ -14,7 +14,7 @@ import numpy as np
 from .errors import ExportFailed
 from .fea import FeaMesh, fea_mesh
 from .mesh import Mesh
-from .progress import ProgressFn, guard
+from .progress import ProgressFn, guard, reraise_if_host
 from .tolerances import FEA_ELEMENT_SIZE_FRACTION
 
 __all__ = ["ExportResult", "export", "preview_glb", "default_element_size_mm",
@@ -89,6 +89,7 @@ def preview_glb(reconstruction: Mesh, input_mesh: Mesh) -> bytes:
                            node_name=GHOST_NODE, geom_name=GHOST_NODE)
         data = scene.export(file_type="glb")
     except Exception as exc:
+        reraise_if_host(exc)
         raise ExportFailed(f"Writing the GLB preview failed: {exc}") from exc
     if not isinstance(data, bytes | bytearray) or not data[:4] == b"glTF":
         raise ExportFailed("The GLB exporter returned something that is not GLB.")

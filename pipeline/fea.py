@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ExportFailed
+from .progress import reraise_if_host
 from .tolerances import FEA_MIN_SICN_ORDER2, FEA_MIN_SIZE_FRACTION
 
 __all__ = ["FeaMesh", "fea_mesh", "surface_mesh_ok"]
@@ -59,10 +60,12 @@ def surface_mesh_ok(step: bytes, element_size_mm: float) -> tuple[bool, str]:
         try:
             _load(gmsh, step, tmp, element_size_mm)
         except Exception as exc:  # gmsh raises plain Exception with its log line
+            reraise_if_host(exc)
             return False, f"gmsh could not import the STEP: {exc}"
         try:
             gmsh.model.mesh.generate(2)
         except Exception as exc:
+            reraise_if_host(exc)
             return False, f"gmsh surface mesh failed: {exc}"
         n_tri = sum(len(t) for t in gmsh.model.mesh.getElements(2)[1])
         if n_tri == 0:
@@ -161,6 +164,7 @@ def _session(body: Callable[[str], Any]) -> Any:
         except ExportFailed:
             raise
         except Exception as exc:
+            reraise_if_host(exc)
             raise ExportFailed(f"gmsh failed: {str(exc).strip() or type(exc).__name__}.") from exc
         finally:
             gmsh.finalize()
@@ -187,6 +191,7 @@ def _generate(gmsh, dim: int) -> None:  # noqa: ANN001
     try:
         gmsh.model.mesh.generate(dim)
     except Exception as exc:
+        reraise_if_host(exc)
         raise ExportFailed(f"gmsh could not generate the {dim}D mesh: {exc}") from None
 
 

@@ -16,6 +16,7 @@ import numpy as np
 from .errors import InvalidInput
 from .mesh import Mesh, triangle_areas
 from .params import UNIT_TO_MM, ReconstructParams, Units
+from .progress import reraise_if_host
 from .stl import read_stl
 from .tolerances import (
     DEGENERATE_AREA_MM2,
@@ -133,6 +134,7 @@ def load_triangles(
         vertices = np.asarray(loaded.vertices, dtype=np.float64)
         faces = np.asarray(loaded.faces, dtype=np.int64)
     except Exception as exc:  # trimesh raises many types for bad files
+        reraise_if_host(exc)
         raise InvalidInput(
             f"Could not read the file as {ext.upper()}: {exc}", code="unsupported_format"
         ) from None

@@ -38,3 +38,19 @@ def guard(callback: ProgressFn | None) -> ProgressFn:
             raise ProgressAbort(exc) from None
 
     return call
+
+
+#: Top-level packages whose exceptions are the host's control flow, never geometry
+#: failures (Celery's SoftTimeLimitExceeded comes from billiard, raised asynchronously).
+_HOST_PACKAGES = frozenset({"billiard", "celery", "kombu"})
+
+
+def reraise_if_host(exc: BaseException) -> None:
+    """Re-raise ``exc`` unchanged if it is not a geometry failure to be converted.
+
+    Called first in every broad ``except Exception`` of the pipeline, so that a
+    time limit from the worker host or a MemoryError is never reported as
+    ``reconstruction_failed`` / ``export_failed``.
+    """
+    if isinstance(exc, MemoryError) or type(exc).__module__.split(".")[0] in _HOST_PACKAGES:
+        raise exc

@@ -35,7 +35,7 @@ from .errors import NotYetSupported, PipelineError, ReconstructionFailed
 from .fea import surface_mesh_ok
 from .mesh import Mesh
 from .params import ReconstructParams, Strategy
-from .progress import ProgressFn, guard
+from .progress import ProgressFn, guard, reraise_if_host
 from .tolerances import (
     FEA_ELEMENT_SIZE_FRACTION,
     GATE_MAX_P95_PCT_DIAG,
@@ -114,6 +114,7 @@ def reconstruct(
                              "gates": [], "seconds": time.perf_counter() - t0})
             continue
         except Exception as exc:  # an OCC/gmsh failure we did not anticipate
+            reraise_if_host(exc)
             attempts.append({"strategy": strategy.value, "passed": False,
                              "error": f"{type(exc).__name__}: {exc}", "gates": [],
                              "seconds": time.perf_counter() - t0})

@@ -18,7 +18,7 @@ from .export import export
 from .ingest import ingest
 from .params import ReconstructParams
 from .prepare import prepare
-from .progress import ProgressAbort, guard
+from .progress import ProgressAbort, guard, reraise_if_host
 from .reconstruct import check_supported, reconstruct
 from .verify import build_report, report_json
 
@@ -138,6 +138,7 @@ class _Tracker:
         except PipelineError:
             raise
         except Exception as exc:  # an unexpected OCC/gmsh/numpy failure: one sentence
+            reraise_if_host(exc)
             raise failure(f"The {name} stage failed unexpectedly: "
                           f"{type(exc).__name__}: {str(exc)[:300]}") from exc
         if name != "verify":

@@ -162,3 +162,26 @@ def test_fea_element_size_param(box_stl):
     out = run_pipeline(JobInputs(model=box_stl), ReconstructParams(fea_element_size_mm=4.0))
     assert out.report["fea"]["element_size_mm"] == 4.0
     assert np.isfinite(out.report["fea"]["min_sicn"])
+
+
+def test_unexpected_errors_become_one_sentence_but_host_interrupts_pass(box_stl, monkeypatch):
+    import pipeline.run as run_module
+    from pipeline.errors import ReconstructionFailed
+
+    def boom(*args, **kwargs):
+        raise RuntimeError("Standard_ConstructionError: kernel hiccup")
+
+    monkeypatch.setattr(run_module, "prepare", boom)
+    with pytest.raises(ReconstructionFailed) as info:
+        run_pipeline(JobInputs(model=box_stl), ReconstructParams())
+    assert info.value.code == "reconstruction_failed" and "prepare" in info.value.message
+
+    class SoftTimeLimitExceeded(Exception):  # stands in for billiard's
+        __module__ = "billiard.exceptions"
+
+    def slow(*args, **kwargs):
+        raise SoftTimeLimitExceeded()
+
+    monkeypatch.setattr(run_module, "prepare", slow)
+    with pytest.raises(SoftTimeLimitExceeded):
+        run_pipeline(JobInputs(model=box_stl), ReconstructParams())
