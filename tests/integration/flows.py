@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import threading
 import time
 from pathlib import Path
@@ -109,3 +110,34 @@ def end_to_end(base_url: str, stl: Path, tmp_path: Path) -> dict[str, Any]:
                                                   "verify"]
     return {"job": job, "wall_s": wall_s, "sizes": {n: a["size"] for n, a in listed.items()},
             "report": report, "n_events": len(events)}
+
+
+def pid_alive(pid: int) -> bool:
+    """True if ``pid`` runs (a zombie counts as dead)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:
+        with open(f"/proc/{pid}/stat") as handle:
+            return handle.read().split(")")[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def wait_stopped(worker_log: Path, child_pid: int, job_id: str, timeout_s: float = 15) -> str:
+    """Wait until the worker stopped working on a cancelled job; say how.
+
+    Either the revoke terminated the pool process executing the task, or a
+    progress report came first and the task stopped itself.
+    """
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        text = worker_log.read_text(errors="replace")
+        if not pid_alive(child_pid):
+            assert f"Terminating {job_id}" in text
+            return "revoke terminated the pool process"
+        if "stopped cooperatively" in text and job_id in text:
+            return "stopped cooperatively at the next progress report"
+        time.sleep(0.1)
+    raise AssertionError(f"the worker kept working on cancelled job {job_id}")

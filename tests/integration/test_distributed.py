@@ -7,7 +7,6 @@ PostgreSQL database.
 
 from __future__ import annotations
 
-import os
 import time
 import uuid
 from pathlib import Path
@@ -15,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from tests.integration.conftest import TIMINGS, TO2CAD, Stack, service_env
-from tests.integration.flows import end_to_end, poll, submit
+from tests.integration.flows import end_to_end, poll, submit, wait_stopped
 from tests.integration.samples import box_stl
 
 pytestmark = pytest.mark.integration
@@ -85,22 +84,8 @@ def test_cancel_really_stops_the_running_task(make_stack, tmp_path: Path, postgr
         r = client.delete(f"/v1/jobs/{job['id']}")
         t_cancel = time.perf_counter()
         assert r.status_code == 200 and r.json()["status"] == "cancelled"
-        # Stopped either by the revoke (the pool process executing the task is
-        # terminated) or, if a progress report comes first, cooperatively.
-        log_path = worker.log_path
-        deadline = time.monotonic() + 15
-        how = None
-        while how is None and time.monotonic() < deadline:
-            text = log_path.read_text(errors="replace")
-            if not _alive(child_pid):
-                how = "revoke terminated the pool process"
-            elif "stopped cooperatively" in text and job["id"] in text:
-                how = "stopped cooperatively at the next progress report"
-            time.sleep(0.1)
-        assert how is not None, "the worker kept working on the cancelled job"
-        assert f"Terminating {job['id']}" in log_path.read_text(errors="replace") or \
-            "cooperatively" in how
-        TIMINGS.append(f"cancel of a running job (stage reconstruct): {how} "
+        how = wait_stopped(worker.log_path, child_pid, job["id"])
+        TIMINGS.append(f"cancel of a running job (distributed, stage reconstruct): {how} "
                        f"{time.perf_counter() - t_cancel:.1f} s after DELETE")
         after = client.get(f"/v1/jobs/{job['id']}").json()
         assert after["status"] == "cancelled" and after["artifacts"] == []
@@ -114,14 +99,3 @@ def test_cancel_really_stops_the_running_task(make_stack, tmp_path: Path, postgr
         assert client.get(f"/v1/jobs/{box['id']}").status_code == 404
     assert not (tmp_path / "data" / "jobs" / box["id"]).exists()
 
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    try:  # a zombie is dead for our purpose
-        with open(f"/proc/{pid}/stat") as handle:
-            return handle.read().split(")")[-1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False

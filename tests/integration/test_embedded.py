@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import signal
 import socket
 import time
 from pathlib import Path
@@ -10,7 +12,7 @@ import httpx
 import pytest
 
 from tests.integration.conftest import TIMINGS, TO2CAD, service_env
-from tests.integration.flows import end_to_end, poll, submit
+from tests.integration.flows import end_to_end, poll, submit, wait_stopped
 from tests.integration.samples import bad_inputs, box_stl
 
 pytestmark = pytest.mark.integration
@@ -96,12 +98,41 @@ def test_cancel_in_embedded_mode(make_stack, tmp_path: Path, knuckle_stl: Path) 
     stack, _ = _serve(make_stack, tmp_path)
     with stack.client() as client:
         job = submit(client, knuckle_stl)
-        poll(client, job["id"], condition=lambda j: j["progress"]["stage"] in
-             ("prepare", "reconstruct"), timeout_s=60)
+        running = poll(client, job["id"], timeout_s=60,
+                       condition=lambda j: j["progress"]["stage"] == "reconstruct")
+        child_pid = int(running["worker"].rsplit(":", 1)[1])
         r = client.delete(f"/v1/jobs/{job['id']}")
+        t_cancel = time.perf_counter()
         assert r.status_code == 200 and r.json()["status"] == "cancelled"
-        time.sleep(2)
+        assert stack.api is not None  # the embedded worker logs into serve's output
+        how = wait_stopped(stack.api.log_path, child_pid, job["id"])
+        TIMINGS.append(f"cancel of a running job (embedded, filesystem broker fanout): {how} "
+                       f"{time.perf_counter() - t_cancel:.1f} s after DELETE")
         # the embedded worker is still serving: the next job runs to the end
         box = submit(client, box_stl())
         assert poll(client, box["id"], timeout_s=120)["status"] == "succeeded"
         assert client.get(f"/v1/jobs/{job['id']}").json()["artifacts"] == []
+
+
+def test_embedded_worker_killed_mid_job_is_restarted_and_the_job_succeeds(
+        make_stack, tmp_path: Path, knuckle_stl: Path) -> None:
+    """The filesystem broker cannot re-deliver an unacknowledged message the way
+    Redis does; ``serve`` restarts its worker and re-enqueues the orphaned job."""
+    stack, _ = _serve(make_stack, tmp_path)
+    with stack.client() as client:
+        job = submit(client, knuckle_stl)
+        running = poll(client, job["id"], timeout_s=60,
+                       condition=lambda j: j["progress"]["stage"] == "reconstruct")
+        child_pid = int(running["worker"].rsplit(":", 1)[1])
+        worker_pid = _parent_pid(child_pid)
+        assert stack.api is not None and worker_pid != stack.api.pid
+        for pid in (worker_pid, child_pid):
+            os.kill(pid, signal.SIGKILL)
+        done = poll(client, job["id"], timeout_s=180)
+    assert done["status"] == "succeeded" and done["attempts"] == 2, done
+    assert len({a["name"] for a in done["artifacts"]}) == len(done["artifacts"])
+
+
+def _parent_pid(pid: int) -> int:
+    with open(f"/proc/{pid}/stat") as handle:
+        return int(handle.read().split(")")[-1].split()[1])

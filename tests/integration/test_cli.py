@@ -1,0 +1,67 @@
+"""``to2cad reconstruct`` as a subprocess: outputs and exit codes 0 / 2 / 1."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from tests.integration.conftest import TIMINGS, TO2CAD, service_env
+from tests.integration.samples import bad_inputs, box_stl
+
+pytestmark = pytest.mark.integration
+EXPECTED = {"model.step", "preview.glb", "mesh.msh", "mesh.inp", "mesh.vtu", "report.json"}
+
+
+def _run(tmp_path: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    env = service_env(data_dir=str(tmp_path / "unused-data"))
+    return subprocess.run([*TO2CAD, "reconstruct", *args], env=env, capture_output=True,
+                          text=True, timeout=300, cwd=tmp_path)
+
+
+def test_success_exit_0_writes_the_contract_outputs(tmp_path: Path, knuckle_stl: Path) -> None:
+    import time
+
+    out = tmp_path / "out"
+    t0 = time.perf_counter()
+    proc = _run(tmp_path, str(knuckle_stl), "--out", str(out), "--strategy", "auto")
+    wall_s = time.perf_counter() - t0
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert {p.name for p in out.iterdir()} == EXPECTED
+    assert (out / "model.step").read_bytes().startswith(b"ISO-10303-21")
+    report = json.loads((out / "report.json").read_text())
+    assert report["valid_solid"] is True
+    assert "reconstruct" in proc.stderr  # the progress bar names the stages
+    TIMINGS.append(f"CLI reconstruct {knuckle_stl.name}: {wall_s:.1f} s wall, exit 0")
+
+
+@pytest.mark.parametrize("case", ["truncated", "png", "zero_triangles"])
+def test_invalid_input_exit_2_one_line_no_traceback(tmp_path: Path, case: str) -> None:
+    data, _, code = bad_inputs()[case]
+    model = tmp_path / "bad.stl"
+    model.write_bytes(data)
+    proc = _run(tmp_path, str(model), "--out", str(tmp_path / "out"), "-q")
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and code in lines[0] and "Traceback" not in proc.stderr
+
+
+def test_not_yet_supported_and_missing_file_exit_2(tmp_path: Path, knuckle_stl: Path) -> None:
+    proc = _run(tmp_path, str(knuckle_stl), "--out", str(tmp_path / "o"), "--design-space",
+                str(knuckle_stl), "-q")
+    assert proc.returncode == 2 and "not_yet_supported" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    proc = _run(tmp_path, str(tmp_path / "missing.stl"), "--out", str(tmp_path / "o"))
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_other_failure_exit_1(tmp_path: Path) -> None:
+    model = tmp_path / "box.stl"
+    model.write_bytes(box_stl())
+    blocker = tmp_path / "not-a-directory"
+    blocker.write_text("a file where the output folder should go")
+    proc = _run(tmp_path, str(model), "--out", str(blocker / "out"), "-q")
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    assert "cannot write outputs" in proc.stderr and "Traceback" not in proc.stderr
