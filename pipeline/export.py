@@ -38,6 +38,7 @@ def export(
     reconstruction: Mesh,
     input_mesh: Mesh,
     *,
+    ghost_mesh: Mesh | None = None,
     fea_order: int = 1,
     fea_element_size_mm: float | None = None,
     on_step: ProgressFn | None = None,
@@ -48,12 +49,14 @@ def export(
     ----------
     step : STEP bytes of the reconstruction (mm).
     reconstruction : tessellation of the re-read STEP (for the preview).
-    input_mesh : the ingested mesh, shown as a translucent ghost.
+    input_mesh : the ingested mesh (sets the default tet size).
+    ghost_mesh : shown as the translucent ghost (default ``input_mesh``); the
+        pipeline passes the mesh before island removal so dropped islands stay visible.
     fea_element_size_mm : tet size; None → a fraction of the bbox diagonal.
     """
     progress = guard(on_step)
     progress("preview", 0.0)
-    glb = preview_glb(reconstruction, input_mesh)
+    glb = preview_glb(reconstruction, input_mesh if ghost_mesh is None else ghost_mesh)
     size = fea_element_size_mm or default_element_size_mm(input_mesh)
     fea = fea_mesh(step, element_size_mm=size, order=fea_order,
                    on_step=lambda name, f: progress(name, 0.1 + 0.9 * f))

@@ -86,7 +86,8 @@ def _run(inputs: JobInputs, params: ReconstructParams, tracker: _Tracker) -> Pip
         recon = reconstruct(prepared.mesh, prepared.bodies, ingested.mesh, params,
                             on_step=tracker.sub("reconstruct"))
     with tracker.stage("export", ExportFailed):
-        exported = export(recon.step, recon.surface, ingested.mesh, fea_order=params.fea_order,
+        exported = export(recon.step, recon.surface, ingested.mesh,
+                          ghost_mesh=ingested.raw_mesh, fea_order=params.fea_order,
                           fea_element_size_mm=params.fea_element_size_mm,
                           on_step=tracker.sub("export"))
     with tracker.stage("verify", ExportFailed):

@@ -57,3 +57,5 @@ FEA_ELEMENT_SIZE_FRACTION: float = 0.03
 FEA_MIN_SIZE_FRACTION: float = 0.25
 #: A second-order mesh is accepted only if every element's SICN exceeds this.
 FEA_MIN_SICN_ORDER2: float = 0.0
+#: Run gmsh's Netgen optimiser when the linear mesh's min SICN is below this.
+FEA_NETGEN_BELOW_SICN: float = 0.1
