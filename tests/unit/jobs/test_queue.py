@@ -23,7 +23,11 @@ def test_celery_configuration_follows_the_settings(tmp_path: Path) -> None:
 
 
 def test_embedded_broker_is_ready_when_its_folder_exists(tmp_path: Path) -> None:
-    app = make_celery(Settings(data_dir=tmp_path))
+    settings = Settings(data_dir=tmp_path / "data")
+    app = make_celery(settings)
+    with pytest.raises(OSError):
+        check_broker(app)
+    settings.ensure_directories()
     check_broker(app)
 
 

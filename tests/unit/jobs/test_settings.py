@@ -32,6 +32,7 @@ def test_environment_prefix(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> 
 
 def test_relative_data_dir_is_resolved(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
     monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("TO2CAD_DATA_DIR", raising=False)
     assert Settings().data_dir == (tmp_path / "data").resolve()
 
 
