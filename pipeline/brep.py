@@ -50,6 +50,7 @@ from OCP.TopLoc import TopLoc_Location
 from OCP.TopoDS import (
     TopoDS,
     TopoDS_Compound,
+    TopoDS_Edge,
     TopoDS_Face,
     TopoDS_Shape,
     TopoDS_Shell,
@@ -128,9 +129,9 @@ def faceted_solid(mesh: Mesh, bodies: Sequence[Body]) -> TopoDS_Shape:
     builder = BRep_Builder()
     vertices = mesh.vertices
     topo_vertices = [BRepBuilderAPI_MakeVertex(gp_Pnt(*map(float, p))).Vertex() for p in vertices]
-    edges: dict[tuple[int, int], object] = {}
+    edges: dict[tuple[int, int], TopoDS_Edge] = {}
 
-    def edge(a: int, b: int):  # noqa: ANN202
+    def edge(a: int, b: int) -> TopoDS_Shape:
         key = (a, b) if a < b else (b, a)
         e = edges.get(key)
         if e is None:

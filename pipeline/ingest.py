@@ -131,8 +131,8 @@ def load_triangles(
         loaded = trimesh.load(
             io.BytesIO(bytes(data)), file_type=ext, process=False, force="mesh"
         )
-        vertices = np.asarray(loaded.vertices, dtype=np.float64)
-        faces = np.asarray(loaded.faces, dtype=np.int64)
+        vertices = np.asarray(loaded.vertices, dtype=np.float64)  # type: ignore[attr-defined]
+        faces = np.asarray(loaded.faces, dtype=np.int64)  # type: ignore[attr-defined]
     except Exception as exc:  # trimesh raises many types for bad files
         reraise_if_host(exc)
         raise InvalidInput(

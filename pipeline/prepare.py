@@ -31,10 +31,18 @@ _TARGET_MULTIPLIERS = (1.0, 1.5, 2.5)
 
 @dataclass(frozen=True)
 class PrepareResult:
-    """Output of :func:`prepare`: the mesh to reconstruct, its bodies, a report."""
+    """Output of :func:`prepare`.
+
+    mesh : the mesh to reconstruct (closed, outward, decimated), mm.
+    bodies : its bodies.
+    reference : what the reconstruction is judged against — the input mesh when
+        it was closed, else the repaired input (a volume and a two-sided distance
+        are not defined for an open surface).
+    """
 
     mesh: Mesh
     bodies: tuple[Body, ...]
+    reference: Mesh
     report: dict[str, Any] = field(default_factory=dict)
 
 
@@ -70,25 +78,22 @@ def prepare(
             f"{stats.n_misoriented} misoriented edges)."
         )
     t_repair = time.perf_counter() - t0
-    chosen, attempts = repaired, []
+    input_stats = edge_stats(mesh.faces)
+    reference = mesh if input_stats.is_closed else repaired
+    if not input_stats.is_closed:
+        warnings.append(
+            f"the input was not closed ({input_stats.n_boundary} open, "
+            f"{input_stats.n_nonmanifold} non-manifold edges); repair closed it and the "
+            "result is compared against the repaired mesh")
+    chosen = repaired
+    attempts: list[dict[str, Any]] = []
     if repaired.n_faces > target_faces:
-        chosen = None
-        for k, mult in enumerate(_TARGET_MULTIPLIERS):
-            _step(on_step, "decimate", 0.2 + 0.7 * k / len(_TARGET_MULTIPLIERS))
-            target = min(int(target_faces * mult), repaired.n_faces)
-            candidate = orient_outward(decimate(repaired, target))
-            problem = check_closed_mesh(candidate)
-            attempts.append({"target_faces": target, "n_faces": candidate.n_faces,
-                             "problem": problem})
-            if problem is None:
-                chosen = candidate
-                break
-            if target >= repaired.n_faces:
-                break
-        if chosen is None:
+        decimated, attempts = _decimate_checked(repaired, target_faces, on_step)
+        if decimated is None:
             warnings.append("decimation did not give a clean closed mesh; kept the repaired mesh")
-            chosen = repaired
-    volume_in = _abs_body_volume(mesh)
+        else:
+            chosen = decimated
+    volume_in = _abs_body_volume(reference)
     volume_out = _abs_body_volume(chosen)
     change = (volume_out - volume_in) / volume_in if volume_in else 0.0
     if abs(change) > PREPARE_VOLUME_WARN_FRACTION:
@@ -101,11 +106,32 @@ def prepare(
         "target_faces": target_faces,
         "decimation_attempts": attempts,
         "volume_change_pct": 100.0 * change,
-        "surface_deviation_mm": surface_deviation(mesh, chosen),
+        "input_closed": input_stats.is_closed,
+        "surface_deviation_mm": surface_deviation(reference, chosen),
         "repair_seconds": t_repair,
         "warnings": warnings,
     }
-    return PrepareResult(mesh=chosen, bodies=tuple(split_bodies(chosen)), report=report)
+    return PrepareResult(mesh=chosen, bodies=tuple(split_bodies(chosen)), reference=reference,
+                         report=report)
+
+
+def _decimate_checked(
+    repaired: Mesh, target_faces: int, on_step: Callable[[str, float], None] | None
+) -> tuple[Mesh | None, list[dict[str, Any]]]:
+    """Decimate with growing targets until the result passes :func:`check_closed_mesh`."""
+    attempts: list[dict[str, Any]] = []
+    for k, mult in enumerate(_TARGET_MULTIPLIERS):
+        _step(on_step, "decimate", 0.2 + 0.7 * k / len(_TARGET_MULTIPLIERS))
+        target = min(int(target_faces * mult), repaired.n_faces)
+        candidate = orient_outward(decimate(repaired, target))
+        problem = check_closed_mesh(candidate)
+        attempts.append({"target_faces": target, "n_faces": candidate.n_faces,
+                         "problem": problem})
+        if problem is None:
+            return candidate, attempts
+        if target >= repaired.n_faces:
+            break
+    return None, attempts
 
 
 def repair(mesh: Mesh) -> Mesh:

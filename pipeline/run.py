@@ -83,7 +83,7 @@ def _run(inputs: JobInputs, params: ReconstructParams, tracker: _Tracker) -> Pip
     with tracker.stage("prepare", ReconstructionFailed):
         prepared = prepare(ingested.mesh, params.target_faces, on_step=tracker.sub("prepare"))
     with tracker.stage("reconstruct", ReconstructionFailed):
-        recon = reconstruct(prepared.mesh, prepared.bodies, ingested.mesh, params,
+        recon = reconstruct(prepared.mesh, prepared.bodies, prepared.reference, params,
                             on_step=tracker.sub("reconstruct"))
     with tracker.stage("export", ExportFailed):
         exported = export(recon.step, recon.surface, ingested.mesh,

@@ -53,7 +53,6 @@ _FACET_RE = re.compile(
 )
 _SOLID_RE = re.compile(r"solid\b[^\n]*\n?\s*", re.IGNORECASE)
 _ENDSOLID_RE = re.compile(r"endsolid\b[^\n]*(?:\n|$)\s*", re.IGNORECASE)
-_WS_RE = re.compile(r"\s*")
 
 
 def sniff_stl(data: bytes | memoryview) -> str:
@@ -226,7 +225,7 @@ def _read_ascii(data: bytes | memoryview, max_triangles: int) -> np.ndarray:
     except UnicodeDecodeError as exc:
         raise _malformed(f"it is not valid text (byte {exc.start})") from None
     numbers: list[tuple[str, ...]] = []
-    pos = _WS_RE.match(text, 0).end()
+    pos = len(text) - len(text.lstrip())
     n_solids = 0
     while pos < len(text):
         m = _SOLID_RE.match(text, pos)

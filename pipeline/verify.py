@@ -35,7 +35,7 @@ def build_report(
     stages: dict[str, dict[str, float]],
 ) -> dict[str, Any]:
     """The report dict (JSON-ready) of one pipeline run."""
-    input_volume = abs(ingested.mesh.volume_mm3)
+    input_volume = abs(prepared.reference.volume_mm3)
     volume = recon.check.volume_mm3
     warnings = [
         *ingested.report.get("warnings", []),
@@ -54,6 +54,8 @@ def build_report(
         "n_solids": recon.check.n_solids,
         "volume_mm3": volume,
         "input_volume_mm3": input_volume,
+        "compared_against": "input" if prepared.report.get("input_closed", True)
+        else "repaired_input",
         "volume_deviation_pct": 100.0 * (volume - input_volume) / input_volume,
         "distance": dict(recon.distance),
         "bbox_mm": {"min": bbox[0].tolist(), "max": bbox[1].tolist(),

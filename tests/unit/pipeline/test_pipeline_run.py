@@ -185,3 +185,24 @@ def test_unexpected_errors_become_one_sentence_but_host_interrupts_pass(box_stl,
     monkeypatch.setattr(run_module, "prepare", slow)
     with pytest.raises(SoftTimeLimitExceeded):
         run_pipeline(JobInputs(model=box_stl), ReconstructParams())
+
+
+def test_cavity_and_two_bodies_end_to_end():
+    from pipeline_shapes import box_triangles, to_binary_stl
+
+    outer = box_triangles((20, 20, 20))
+    cavity = box_triangles((6, 6, 6), (7, 7, 7))[:, ::-1]
+    second = box_triangles((10, 10, 10), (30, 0, 0))
+    data = to_binary_stl(np.concatenate([outer, cavity, second]))
+    r = run_pipeline(JobInputs(model=data), ReconstructParams()).report
+    assert r["valid_solid"] and r["n_solids"] == 2
+    assert r["volume_mm3"] == pytest.approx(8000 - 216 + 1000, rel=1e-6)
+    assert r["n_faces"] == 18  # 6 + 6 cavity + 6
+
+
+def test_open_box_is_repaired():
+    from pipeline_shapes import box_triangles, to_binary_stl
+
+    data = to_binary_stl(box_triangles((10, 10, 10))[2:])  # bottom face missing
+    r = run_pipeline(JobInputs(model=data), ReconstructParams()).report
+    assert r["valid_solid"] and r["volume_mm3"] == pytest.approx(1000.0)
