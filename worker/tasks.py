@@ -117,6 +117,10 @@ def _reconstruct(rt: Runtime, job_id: str) -> None:
     except JobCancelled:
         jlog.info("job cancelled; stopped cooperatively")
     except PipelineError as exc:
+        if _caused_by(exc, SoftTimeLimitExceeded):  # a stage wrapped the limit as its failure
+            jlog.warning("soft time limit exceeded")
+            _fail(rt, job_id, "time_limit_exceeded", "The job exceeded its time limit.")
+            return
         jlog.info("job failed: %s", exc.message, extra={"code": exc.code})
         _fail(rt, job_id, exc.code, exc.message)
     except SoftTimeLimitExceeded:
@@ -172,6 +176,15 @@ def load_inputs(rt: Runtime, job: JobView) -> JobInputs:
         non_design=read("non_design"),
         load_case=read("load_case"),
     )
+
+
+def _caused_by(exc: BaseException, kind: type[BaseException]) -> bool:
+    seen: BaseException | None = exc
+    while seen is not None:
+        if isinstance(seen, kind):
+            return True
+        seen = seen.__cause__ or seen.__context__
+    return False
 
 
 def _fail(rt: Runtime, job_id: str, code: str, message: str) -> None:

@@ -99,3 +99,20 @@ def test_cancel_really_stops_the_running_task(make_stack, tmp_path: Path, postgr
         assert client.get(f"/v1/jobs/{box['id']}").status_code == 404
     assert not (tmp_path / "data" / "jobs" / box["id"]).exists()
 
+
+
+def test_time_limit_fails_the_job_and_the_worker_survives(
+        make_stack, tmp_path: Path, postgres_url: str, redis_url: str, knuckle_stl: Path) -> None:
+    env = service_env(data_dir=str(tmp_path / "data"), database_url=postgres_url,
+                      broker_url=redis_url, queue_name=f"to2cad-test-{uuid.uuid4().hex[:8]}",
+                      task_soft_time_limit_s="5", task_hard_time_limit_s="7",
+                      broker_visibility_timeout_s="30")
+    stack: Stack = make_stack(env, [*TO2CAD, "api"])
+    stack.start_api()
+    worker = stack.start_worker()
+    with stack.client() as client:
+        job = poll(client, submit(client, knuckle_stl)["id"], {"failed"}, timeout_s=60)
+        assert job["error"]["code"] == "time_limit_exceeded", job
+        assert worker.alive()
+        box = submit(client, box_stl())  # ~2 s: well within the limit
+        assert poll(client, box["id"], timeout_s=60)["status"] == "succeeded"

@@ -200,3 +200,13 @@ def test_app_does_not_import_geometry_kernels() -> None:
             "print(bad)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_unreachable_broker_answers_503_and_keeps_nothing(tmp_path: Path) -> None:
+    s = Settings(data_dir=tmp_path / "data", broker_url="redis://127.0.0.1:1/0",
+                 log_level="CRITICAL")
+    with TestClient(create_app(s)) as c:
+        _assert_error(c.post("/v1/jobs", files={"file": ("a.stl", box_stl())}), 503,
+                      "broker_unavailable")
+        assert c.get("/v1/jobs").json()["total"] == 0
+    assert _leftovers(s) == []
