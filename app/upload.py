@@ -74,7 +74,7 @@ class MultipartUpload:
                    stream: AsyncIterator[bytes]) -> dict[str, Part]:
         boundary = _boundary(content_type)
         _check_declared_length(content_length, self.max_bytes)
-        parser = MultipartParser(boundary, callbacks=self._callbacks())
+        parser = MultipartParser(boundary, callbacks=self._callbacks())  # type: ignore[arg-type]
         received = 0
         try:
             async for chunk in stream:

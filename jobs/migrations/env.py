@@ -17,7 +17,10 @@ def run_migrations_online() -> None:
         _run(connection)
         return
     # Invoked from the alembic command line: the URL comes from the config.
-    engine = create_engine(config.get_main_option("sqlalchemy.url"))
+    url = config.get_main_option("sqlalchemy.url")
+    if not url:
+        raise SystemExit("set sqlalchemy.url to run migrations from the alembic command line")
+    engine = create_engine(url)
     with engine.begin() as connection:
         _run(connection)
 
