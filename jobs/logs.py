@@ -41,6 +41,14 @@ def configure_logging(level: str = "INFO") -> None:
     root.addHandler(handler)
 
 
+class _ContextAdapter(logging.LoggerAdapter[logging.Logger]):
+    """Merges the adapter's context with a call's own ``extra`` (the stdlib replaces it)."""
+
+    def process(self, msg: Any, kwargs: Any) -> tuple[Any, Any]:
+        kwargs["extra"] = {**(self.extra or {}), **kwargs.get("extra", {})}
+        return msg, kwargs
+
+
 def job_logger(name: str, job_id: str, **context: Any) -> logging.LoggerAdapter[logging.Logger]:
     """A logger whose records carry ``job_id`` (and any further context)."""
-    return logging.LoggerAdapter(logging.getLogger(name), {"job_id": job_id, **context})
+    return _ContextAdapter(logging.getLogger(name), {"job_id": job_id, **context})

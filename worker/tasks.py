@@ -31,7 +31,7 @@ from redis.exceptions import ConnectionError as RedisConnectionError
 from redis.exceptions import TimeoutError as RedisTimeoutError
 from sqlalchemy.exc import OperationalError as DatabaseOperationalError
 
-from jobs.ledger import JobView
+from jobs.ledger import JobView, stage_name
 from jobs.logs import job_logger
 from jobs.params import JobParams
 from jobs.runtime import Runtime, open_runtime
@@ -138,9 +138,14 @@ def _run(rt: Runtime, job: JobView) -> None:
     inputs = load_inputs(rt, job)
     params = ReconstructParams(**JobParams.model_validate(job.params).pipeline_kwargs())
 
+    current = {"stage": ""}
+
     def on_progress(stage: str, fraction: float) -> None:
         status = rt.ledger.record_progress(job.id, stage, fraction)
-        jlog.debug("progress %.3f", fraction, extra={"stage": stage})
+        top = stage_name(stage)
+        level = logging.INFO if top != current["stage"] else logging.DEBUG
+        current["stage"] = top
+        jlog.log(level, "%s %.0f%%", stage, 100 * fraction, extra={"stage": top})
         if status is not JobStatus.RUNNING:
             raise JobCancelled(job.id)
 
