@@ -215,8 +215,10 @@ def _arrays(gmsh, tet_type: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  
     order = np.argsort(node_tags)
     node_tags = np.asarray(node_tags)[order]
     nodes = np.asarray(coords).reshape(-1, 3)[order]
-    index = {int(t): i for i, t in enumerate(node_tags)}
-    lookup = np.vectorize(index.__getitem__, otypes=[np.int64])
+
+    def lookup(tags: np.ndarray) -> np.ndarray:  # gmsh node tag -> row of ``nodes``
+        return np.searchsorted(node_tags, tags).astype(np.int64)
+
     _, tet_nodes = gmsh.model.mesh.getElementsByType(tet_type)
     per = 10 if tet_type == _TET10 else 4
     tets = lookup(np.asarray(tet_nodes)).reshape(-1, per)
