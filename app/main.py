@@ -9,6 +9,7 @@ from fastapi import FastAPI
 
 from app.errors import install_error_handlers
 from app.routers import artifacts, events, health, jobs, web
+from app.upload import remove_stale_uploads
 from jobs.logs import configure_logging
 from jobs.queue import make_celery
 from jobs.runtime import open_runtime
@@ -23,6 +24,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         configure_logging(settings.log_level)
         app.state.runtime = open_runtime(settings)
+        remove_stale_uploads(settings.upload_tmp_dir)
         app.state.celery = make_celery(settings)
         yield
         app.state.runtime.ledger.engine.dispose()

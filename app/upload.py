@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 import re
 import tempfile
+import time
 from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +21,7 @@ from typing import Any
 
 from python_multipart.exceptions import MultipartParseError
 from python_multipart.multipart import MultipartParser, parse_options_header
+from starlette.requests import ClientDisconnect
 
 from app.errors import ApiError
 
@@ -85,6 +87,9 @@ class MultipartUpload:
             parser.finalize()
         except MultipartParseError as exc:
             raise ApiError(422, "invalid_request", f"Malformed multipart body: {exc}") from exc
+        except ClientDisconnect as exc:
+            message = "The client disconnected during the upload."
+            raise ApiError(400, "bad_request", message) from exc
         if self._current is not None or not self._ended:
             raise ApiError(422, "invalid_request",
                            "The multipart body is incomplete (no closing boundary).")
@@ -168,6 +173,20 @@ def _too_large(max_bytes: int) -> ApiError:
     return ApiError(413, "upload_too_large",
                     f"The upload exceeds the limit of {max_bytes / (1024 * 1024):g} MB.",
                     headers={"Connection": "close"})
+
+
+def remove_stale_uploads(tmp_dir: Path, *, older_than_s: float = 3600.0) -> int:
+    """Delete upload temp files a killed process left behind; returns how many."""
+    cutoff = time.time() - older_than_s
+    removed = 0
+    for path in tmp_dir.glob(".upload-*.part"):
+        try:
+            if path.stat().st_mtime < cutoff:
+                path.unlink()
+                removed += 1
+        except FileNotFoundError:
+            continue
+    return removed
 
 
 def safe_filename(name: str | None, default: str) -> str:

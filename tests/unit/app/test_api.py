@@ -210,3 +210,19 @@ def test_unreachable_broker_answers_503_and_keeps_nothing(tmp_path: Path) -> Non
                       "broker_unavailable")
         assert c.get("/v1/jobs").json()["total"] == 0
     assert _leftovers(s) == []
+
+
+def test_stale_uploads_are_removed_at_start_up(tmp_path: Path) -> None:
+    import os
+    import time
+
+    s = Settings(data_dir=tmp_path / "data", log_level="WARNING")
+    s.ensure_directories()
+    stale = s.upload_tmp_dir / ".upload-file-old.part"
+    fresh = s.upload_tmp_dir / ".upload-file-new.part"
+    stale.write_bytes(b"x")
+    fresh.write_bytes(b"y")
+    os.utime(stale, (time.time() - 7200, time.time() - 7200))
+    with TestClient(create_app(s)):
+        pass
+    assert not stale.exists() and fresh.exists()
