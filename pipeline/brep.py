@@ -20,6 +20,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from OCP.APIHeaderSection import APIHeaderSection_MakeHeader
 from OCP.BRep import BRep_Builder, BRep_Tool
 from OCP.BRepAdaptor import BRepAdaptor_Surface
 from OCP.BRepBuilderAPI import (
@@ -44,6 +45,7 @@ from OCP.OCP.collections import (
 )
 from OCP.ShapeUpgrade import ShapeUpgrade_UnifySameDomain
 from OCP.STEPControl import STEPControl_AsIs, STEPControl_Reader, STEPControl_Writer
+from OCP.TCollection import TCollection_HAsciiString
 from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_REVERSED, TopAbs_SHELL, TopAbs_SOLID
 from OCP.TopExp import TopExp, TopExp_Explorer
 from OCP.TopLoc import TopLoc_Location
@@ -227,8 +229,12 @@ STEP_WRITE_PCURVES = False
 
 
 def write_step(shape: TopoDS_Shape, *, product_name: str = "to2cad_part",
-               pcurves: bool = STEP_WRITE_PCURVES) -> bytes:
-    """STEP AP214 bytes of ``shape`` in millimetres, product named ``product_name``."""
+               file_name: str = "model.step", pcurves: bool = STEP_WRITE_PCURVES) -> bytes:
+    """STEP AP214 bytes of ``shape`` in millimetres.
+
+    The product is named ``product_name``; the header's FILE_NAME is ``file_name``,
+    author/organisation/originating system say to2cad.
+    """
     _quiet_occ()
     writer = STEPControl_Writer()
     # Interface_Static options take effect only once a writer exists (DESIGN §5).
@@ -240,6 +246,12 @@ def write_step(shape: TopoDS_Shape, *, product_name: str = "to2cad_part",
         raise ExportFailed("The STEP writer rejected the option write.surfacecurve.mode.")
     if writer.Transfer(shape, STEPControl_AsIs) != IFSelect_RetDone:
         raise ExportFailed("The STEP writer could not translate the shape.")
+    header = APIHeaderSection_MakeHeader(writer.Model())
+    header.SetName(TCollection_HAsciiString(file_name))
+    header.SetAuthorValue(1, TCollection_HAsciiString("to2cad"))
+    header.SetOrganizationValue(1, TCollection_HAsciiString("to2cad"))
+    header.SetOriginatingSystem(TCollection_HAsciiString("to2cad (Open CASCADE STEP processor)"))
+    header.SetDescriptionValue(1, TCollection_HAsciiString(f"{product_name}; units: mm"))
     with tempfile.TemporaryDirectory(prefix="to2cad_step_") as tmp:
         path = os.path.join(tmp, "model.step")
         if writer.Write(path) != IFSelect_RetDone:

@@ -90,6 +90,7 @@ def test_faceted_box_unify_and_step_round_trip():
     step = write_step(merged, product_name="box_part")
     assert b"AP214" in step.upper() or b"AUTOMOTIVE_DESIGN" in step.upper()
     assert b"box_part" in step and b".MILLI." in step
+    assert b"FILE_NAME('model.step'" in step and b"('to2cad')" in step
     back = check_shape(read_step(step))
     assert (back.valid, back.n_solids, back.n_faces, back.closed) == (True, 1, 6, True)
     assert back.faces_by_type == {"plane": 6}
