@@ -161,11 +161,20 @@ def serve(host: str, port: int) -> int:
     settings = get_settings()
     _recover_orphaned_jobs(settings)
     supervisor = WorkerSupervisor(settings.log_level)
+    # uvicorn re-raises a captured SIGTERM after its graceful shutdown; with the
+    # default handler that would end this process before the worker is stopped.
+    signal.signal(signal.SIGTERM, _exit_on_signal)
     supervisor.start()
     try:
         return api(host, port)
+    except SystemExit:
+        return EXIT_OK
     finally:
         supervisor.stop()
+
+
+def _exit_on_signal(signum: int, _frame: object) -> None:
+    raise SystemExit(128 + signum)
 
 
 def _recover_orphaned_jobs(settings) -> None:  # type: ignore[no-untyped-def]
@@ -189,6 +198,17 @@ def _recover_orphaned_jobs(settings) -> None:  # type: ignore[no-untyped-def]
         enqueue_reconstruct(celery, job.id)
 
 
+def _terminate_with_parent() -> None:
+    """In the child before exec: ask Linux for SIGTERM when the parent dies."""
+    try:
+        import ctypes
+
+        pr_set_pdeathsig = 1
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass  # not Linux: serve's own shutdown still stops the worker
+
+
 class WorkerSupervisor:
     """Runs one ``to2cad worker`` subprocess and restarts it if it dies."""
 
@@ -201,8 +221,9 @@ class WorkerSupervisor:
     def _spawn(self) -> None:
         command = [sys.executable, "-m", "cli.main", "worker", "--concurrency", "1",
                    "--loglevel", self.loglevel, "--hostname", f"embedded-{os.getpid()}@%h"]
-        # Same process group as ``serve``: a signal to the group stops both.
-        self.process = subprocess.Popen(command)
+        # Same process group as ``serve`` (a signal to the group stops both), and
+        # SIGTERM to the worker if ``serve`` dies without stopping it.
+        self.process = subprocess.Popen(command, preexec_fn=_terminate_with_parent)
         log.info("started worker pid %s", self.process.pid)
 
     def start(self) -> None:
