@@ -206,3 +206,21 @@ def test_open_box_is_repaired():
     data = to_binary_stl(box_triangles((10, 10, 10))[2:])  # bottom face missing
     r = run_pipeline(JobInputs(model=data), ReconstructParams()).report
     assert r["valid_solid"] and r["volume_mm3"] == pytest.approx(1000.0)
+
+
+def test_runs_in_a_worker_thread(box_stl):
+    import threading
+
+    result: dict = {}
+
+    def work():
+        try:
+            result["out"] = run_pipeline(JobInputs(model=box_stl), ReconstructParams())
+        except BaseException as exc:  # noqa: BLE001 - reported below
+            result["error"] = exc
+
+    thread = threading.Thread(target=work)
+    thread.start()
+    thread.join(120)
+    assert "error" not in result, result.get("error")
+    assert result["out"].report["valid_solid"]

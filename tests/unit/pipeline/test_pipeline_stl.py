@@ -143,3 +143,14 @@ def test_input_not_modified():
     tris = read_stl(memoryview(data))
     tris[:] = 7  # the result is a fresh array, not a view of the input
     assert bytes(data) == before
+
+
+def test_stl_module_imports_no_geometry_kernels():
+    import subprocess
+    import sys
+
+    code = ("import sys, pipeline.stl, pipeline.errors; "
+            "heavy = {'OCP', 'trimesh', 'gmsh', 'pymeshlab', 'scipy', 'meshio'}; "
+            "print(sorted(heavy & {m.split('.')[0] for m in sys.modules}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
