@@ -12,7 +12,7 @@ import httpx
 import pytest
 
 from tests.integration.conftest import TIMINGS, TO2CAD, service_env
-from tests.integration.flows import end_to_end, poll, submit, wait_stopped
+from tests.integration.flows import end_to_end, pid_alive, poll, submit, wait_stopped
 from tests.integration.samples import bad_inputs, box_stl
 
 pytestmark = pytest.mark.integration
@@ -136,3 +136,29 @@ def test_embedded_worker_killed_mid_job_is_restarted_and_the_job_succeeds(
 def _parent_pid(pid: int) -> int:
     with open(f"/proc/{pid}/stat") as handle:
         return int(handle.read().split(")")[-1].split()[1])
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_serve_takes_its_worker_down_with_it(make_stack, tmp_path: Path, sig: int) -> None:
+    stack, _ = _serve(make_stack, tmp_path)
+    assert stack.api is not None
+    workers = _children(stack.api.pid)
+    assert len(workers) == 1
+    os.kill(stack.api.pid, sig)  # the serve process only, not its group
+    stack.api.process.wait(timeout=30)  # type: ignore[union-attr]
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and any(pid_alive(p) for p in workers):
+        time.sleep(0.2)
+    assert not any(pid_alive(p) for p in workers)
+
+
+def _children(pid: int) -> list[int]:
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                if _parent_pid(int(entry.name)) == pid:
+                    found.append(int(entry.name))
+            except (FileNotFoundError, ProcessLookupError, ValueError):
+                continue
+    return found
