@@ -224,3 +224,14 @@ def test_runs_in_a_worker_thread(box_stl):
     thread.join(120)
     assert "error" not in result, result.get("error")
     assert result["out"].report["valid_solid"]
+
+
+def test_failed_gate_is_reconstruction_failed_with_reason(box_stl, monkeypatch):
+    import pipeline.reconstruct as reconstruct_module
+    from pipeline.errors import ReconstructionFailed
+
+    monkeypatch.setattr(reconstruct_module, "GATE_MAX_P95_PCT_DIAG", -1.0)
+    with pytest.raises(ReconstructionFailed) as info:
+        run_pipeline(JobInputs(model=box_stl), ReconstructParams(strategy="faceted"))
+    assert info.value.code == "reconstruction_failed"
+    assert "p95_pct_diag" in info.value.message and "faceted" in info.value.message
