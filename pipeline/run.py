@@ -115,7 +115,8 @@ class _Tracker:
 
     def __init__(self, progress: Callable[[str, float], None]) -> None:
         self.progress = progress
-        self.stages: dict[str, dict[str, float]] = {}
+        self.stages: dict[str, dict[str, Any]] = {}
+        self._steps: list[tuple[str, float]] = []  # (sub-step, start time) of the open stage
         self._start: dict[str, float] = {}
         acc = 0.0
         for name in STAGES:
@@ -126,6 +127,7 @@ class _Tracker:
         base, width = self._start[stage], _WEIGHTS[stage]
 
         def call(step: str, fraction: float) -> None:
+            self._steps.append((step, time.perf_counter()))
             self.progress(f"{stage}: {step}", base + width * min(max(fraction, 0.0), 1.0))
 
         return call
@@ -134,6 +136,7 @@ class _Tracker:
     def stage(self, name: str, failure: type[PipelineError]) -> Iterator[None]:
         self.progress(name, self._start[name])
         t0 = time.perf_counter()
+        self._steps = []
         try:
             yield
         except PipelineError:
@@ -143,4 +146,15 @@ class _Tracker:
             raise failure(f"The {name} stage failed unexpectedly: "
                           f"{type(exc).__name__}: {str(exc)[:300]}") from exc
         if name != "verify":
-            self.stages[name] = {"seconds": time.perf_counter() - t0}
+            t1 = time.perf_counter()
+            self.stages[name] = {"seconds": t1 - t0}
+            if self._steps:
+                self.stages[name]["steps"] = _step_seconds(self._steps, t1)
+
+
+def _step_seconds(steps: list[tuple[str, float]], end: float) -> dict[str, float]:
+    """Seconds per sub-step, each lasting until the next one starts (repeats are summed)."""
+    out: dict[str, float] = {}
+    for (name, start), (_, stop) in zip(steps, [*steps[1:], ("", end)], strict=True):
+        out[name] = out.get(name, 0.0) + stop - start
+    return out
