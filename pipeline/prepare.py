@@ -20,13 +20,13 @@ import numpy as np
 from .errors import ReconstructionFailed
 from .ingest import compact
 from .mesh import Mesh, signed_volume
-from .tolerances import MAX_HOLE_EDGES, PREPARE_VOLUME_WARN_FRACTION
+from .tolerances import MAX_HOLE_EDGES, MAX_UNDECIMATED_FACES, PREPARE_VOLUME_WARN_FRACTION
 from .topology import Body, edge_stats, split_bodies
 
 __all__ = ["PrepareResult", "prepare", "repair", "decimate", "orient_outward"]
 
 #: Decimation targets tried in turn, as multiples of the requested target.
-_TARGET_MULTIPLIERS = (1.0, 1.5, 2.5)
+_TARGET_MULTIPLIERS = (1.0, 1.5, 2.5, 4.0)
 
 
 @dataclass(frozen=True)
@@ -89,6 +89,11 @@ def prepare(
     attempts: list[dict[str, Any]] = []
     if repaired.n_faces > target_faces:
         decimated, attempts = _decimate_checked(repaired, target_faces, on_step)
+        if decimated is None and repaired.n_faces > MAX_UNDECIMATED_FACES:
+            raise ReconstructionFailed(
+                f"Decimating the mesh to about {target_faces} faces did not give a closed, "
+                f"self-intersection-free surface ({attempts[-1]['problem']}), and the "
+                f"undecimated mesh has too many faces ({repaired.n_faces}) for a faceted solid.")
         if decimated is None:
             warnings.append("decimation did not give a clean closed mesh; kept the repaired mesh")
         else:

@@ -21,6 +21,9 @@ MIN_VOLUME_MM3: float = 1e-9
 # --- prepare ---------------------------------------------------------------------
 #: Holes with at most this many boundary edges are closed during repair.
 MAX_HOLE_EDGES: int = 100
+#: If decimation fails, the undecimated repaired mesh is used only up to this many
+#: faces (a faceted STEP costs ~1 ms and ~1 KB per face to write and re-read).
+MAX_UNDECIMATED_FACES: int = 30_000
 #: Relative volume change of repair+decimation above which a warning is emitted.
 PREPARE_VOLUME_WARN_FRACTION: float = 0.01
 
