@@ -100,6 +100,7 @@ def fea_mesh(
     def body(tmp: str) -> FeaMesh:
         import gmsh
 
+        _call(on_step, "gmsh import", 0.0)
         _load(gmsh, step, tmp, element_size_mm)
         vols = [t for _, t in gmsh.model.getEntities(3)]
         if not vols:
@@ -108,7 +109,7 @@ def fea_mesh(
                                                        combined=True, oriented=False)]
         gmsh.model.addPhysicalGroup(3, vols, name="solid")
         gmsh.model.addPhysicalGroup(2, [abs(s) for s in skin], name="skin")
-        _call(on_step, "gmsh 2D", 0.0)
+        _call(on_step, "gmsh 2D", 0.1)
         _generate(gmsh, 2)
         _call(on_step, "gmsh 3D", 0.3)
         try:

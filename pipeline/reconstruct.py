@@ -154,6 +154,7 @@ def _faceted(mesh: Mesh, bodies: Sequence[Body], input_mesh: Mesh,
         step = write_step(shape, product_name="to2cad_faceted")
         progress("re-read", 0.3 + 0.2 * k)
         reread = read_step(step)
+        progress("check", 0.35 + 0.2 * k)
         check = check_shape(reread)
         if chosen is None or _solid_ok(check, len(bodies)):
             chosen = (label, step, reread, check)
