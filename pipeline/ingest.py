@@ -24,7 +24,7 @@ from .tolerances import (
     MIN_VOLUME_MM3,
     WELD_TOLERANCE_MM,
 )
-from .topology import Body, split_bodies
+from .topology import Body, edge_stats, split_bodies
 
 __all__ = ["IngestResult", "ingest", "load_triangles", "weld", "drop_bad_faces", "TRIMESH_FORMATS"]
 
@@ -91,6 +91,7 @@ def ingest(
             f"dropped {len(dropped)} island(s) below {params.min_island_volume_fraction:.3%} "
             f"of the volume ({sum(b.volume_mm3 for b in dropped):.4g} mm^3 in all)"
         )
+    edges = edge_stats(mesh.faces)
     report = {
         "format": _extension(filename) or "stl",
         "units": Units(params.units).value,
@@ -109,6 +110,8 @@ def ingest(
             "volume_pct": float(100.0 * sum(b.volume_mm3 for b in dropped) / total),
         },
         "volume_mm3": float(sum(b.volume_mm3 for b in kept)),
+        "edges": {"n_boundary": edges.n_boundary, "n_nonmanifold": edges.n_nonmanifold,
+                  "n_misoriented": edges.n_misoriented, "watertight": edges.is_closed},
         "bbox_mm": mesh.bbox.tolist(),
         "warnings": warnings,
     }

@@ -154,3 +154,9 @@ def test_stl_module_imports_no_geometry_kernels():
             "print(sorted(heavy & {m.split('.')[0] for m in sys.modules}))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_truncated_binary_with_solid_header():
+    data = binary_stl(np.tile(TETRA, (50, 1, 1)), header=b"solid binary-but-says-solid")
+    assert code_of(data[:-7]) == "truncated_stl"
+    assert code_of(data + b"\0" * 50) == "triangle_count_mismatch"
