@@ -226,3 +226,16 @@ def test_stale_uploads_are_removed_at_start_up(tmp_path: Path) -> None:
     with TestClient(create_app(s)):
         pass
     assert not stale.exists() and fresh.exists()
+
+
+def test_optional_parts_are_stored_with_the_job(client: TestClient, settings: Settings) -> None:
+    r = client.post("/v1/jobs", files={
+        "file": ("part.stl", box_stl()), "design_space": ("ds.stl", box_stl()),
+        "non_design": ("nd.stl", box_stl()),
+        "load_case": ("lc.json", b'{"loads": [{"force_n": [0, 0, -100]}]}')})
+    assert r.status_code == 202, r.text
+    inputs = settings.storage_dir / r.json()["id"] / "inputs"
+    assert sorted(p.name for p in inputs.iterdir()) == [
+        "design_space.stl", "load_case.json", "model.stl", "non_design.stl"]
+    assert (inputs / "model.stl").read_bytes() == box_stl()
+    assert not list(settings.upload_tmp_dir.iterdir())
