@@ -16,6 +16,8 @@ from typing import Any
 from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from jobs.tasks import DEFAULT_QUEUE
+
 EMBEDDED_BROKER_SCHEME = "filesystem://"
 
 
@@ -34,7 +36,7 @@ class Settings(BaseSettings):
     broker_visibility_timeout_s: float = Field(default=2400, gt=0)
     task_max_retries: int = Field(default=5, ge=0, le=50)
     task_retry_backoff_s: float = Field(default=2.0, gt=0, le=600)
-    queue_name: str = Field(default="to2cad", pattern=r"^[A-Za-z0-9_.-]{1,64}$")
+    queue_name: str = Field(default=DEFAULT_QUEUE, pattern=r"^[A-Za-z0-9_.-]{1,64}$")
     broker_polling_interval_s: float = Field(default=0.5, gt=0, le=10)
     sse_poll_interval_s: float = Field(default=0.5, gt=0, le=10)
     log_level: str = Field(default="INFO", pattern=r"^(DEBUG|INFO|WARNING|ERROR|CRITICAL)$")
