@@ -86,6 +86,9 @@ def ingest(
     dropped = [b for b in bodies if b.volume_mm3 < threshold]
     mesh = _subset(cleaned, kept)
     warnings = []
+    if any(b.intersects_other for b in kept):
+        warnings.append("some shells of the mesh cross each other (self-intersecting input); "
+                        "they are kept as separate overlapping bodies")
     if dropped:
         warnings.append(
             f"dropped {len(dropped)} island(s) below {params.min_island_volume_fraction:.3%} "

@@ -97,6 +97,9 @@ class Body:
     outer: np.ndarray
     cavities: tuple[np.ndarray, ...]
     volume_mm3: float
+    #: True if this body's outer shell crosses another shell (nesting undecidable):
+    #: the mesh then has self-intersections the faceted route does not resolve.
+    intersects_other: bool = False
 
 
 def split_bodies(mesh: Mesh) -> list[Body]:
@@ -104,8 +107,10 @@ def split_bodies(mesh: Mesh) -> list[Body]:
 
     A shell nested inside an odd number of other shells is a cavity of the
     innermost shell containing it (parity of the nesting depth, evaluated by
-    ray casting). Shell orientation in the input does not matter: volumes are
-    taken as absolute values. Bodies are returned largest first.
+    ray casting from three points of the shell, which must agree; shells
+    whose points disagree cross each other and are kept as separate bodies,
+    flagged ``intersects_other``). Shell orientation in the input does not
+    matter: volumes are taken as absolute values. Bodies are returned largest first.
     """
     n, label = face_components(mesh.n_vertices, mesh.faces)
     shells = [np.flatnonzero(label == k) for k in range(n)]
@@ -114,18 +119,22 @@ def split_bodies(mesh: Mesh) -> list[Body]:
     boxes = np.array([_bbox(tris[s]) for s in shells]).reshape(-1, 2, 3)
     parent = np.full(n, -1)
     depth = np.zeros(n, dtype=int)
+    crossing = np.zeros(n, dtype=bool)
     order = np.argsort(-volumes)
     for i in order:
-        probe = tris[shells[i][0]].mean(axis=0)
-        containing = [
-            j
-            for j in order
-            if j != i
-            and volumes[j] > volumes[i]
-            and np.all(boxes[j, 0] <= boxes[i, 0])
-            and np.all(boxes[j, 1] >= boxes[i, 1])
-            and point_in_closed_mesh(probe, tris[shells[j]])
-        ]
+        s = shells[i]
+        probes = tris[s[[0, len(s) // 2, len(s) - 1]]].mean(axis=1)
+        containing = []
+        for j in order:
+            if j == i or volumes[j] <= volumes[i] or not (
+                np.all(boxes[j, 0] <= boxes[i, 0]) and np.all(boxes[j, 1] >= boxes[i, 1])
+            ):
+                continue
+            inside = [point_in_closed_mesh(p, tris[shells[j]]) for p in probes]
+            if all(inside):
+                containing.append(j)
+            elif any(inside):
+                crossing[i] = crossing[j] = True
         depth[i] = len(containing)
         if containing:
             parent[i] = min(containing, key=lambda j: volumes[j])
@@ -135,7 +144,8 @@ def split_bodies(mesh: Mesh) -> list[Body]:
             continue
         cavities = tuple(shells[c] for c in order if parent[c] == i and depth[c] % 2)
         vol = volumes[i] - sum(volumes[c] for c in order if parent[c] == i and depth[c] % 2)
-        bodies.append(Body(outer=shells[i], cavities=cavities, volume_mm3=float(vol)))
+        bodies.append(Body(outer=shells[i], cavities=cavities, volume_mm3=float(vol),
+                           intersects_other=bool(crossing[i])))
     return bodies
 
 

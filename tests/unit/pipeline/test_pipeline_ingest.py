@@ -120,3 +120,17 @@ def test_ingest_does_not_modify_input():
     before = bytes(data)
     ingest(memoryview(data), "x.stl", ReconstructParams())
     assert bytes(data) == before
+
+
+def test_crossing_shells_are_flagged_not_cavities():
+    import trimesh
+
+    torus = trimesh.creation.torus(major_radius=10.0, minor_radius=3.0)
+    ring = np.asarray(torus.vertices)[np.asarray(torus.faces)]
+    # a box straddling the tube's inner surface (x = 7), its bbox inside the torus's bbox
+    box = box_triangles((4.0, 2.0, 2.0), (5.0, -1.0, -1.0))
+    result = ingest(to_binary_stl(np.concatenate([ring, box])), "t.stl",
+                    ReconstructParams(min_island_volume_fraction=0.0))
+    assert len(result.bodies) == 2 and not any(b.cavities for b in result.bodies)
+    assert all(b.intersects_other for b in result.bodies)
+    assert any("cross each other" in w for w in result.report["warnings"])
