@@ -142,3 +142,14 @@ def test_fea_mesh_bad_step_raises_export_failed():
 
     with pytest.raises(ExportFailed):
         fea_mesh(b"not a step file", element_size_mm=1.0)
+
+
+def test_fix_orientation_reverses_inside_out_solid():
+    from pipeline.brep import fix_orientation, shape_volume
+
+    mesh = weld(box_triangles((4, 5, 6)))
+    inside_out = Mesh(mesh.vertices, mesh.faces[:, ::-1])
+    shape = faceted_solid(inside_out, split_bodies(inside_out))
+    assert shape_volume(shape) == pytest.approx(-120.0)
+    fixed = check_shape(read_step(write_step(fix_orientation(shape))))
+    assert fixed.valid and fixed.volume_mm3 == pytest.approx(120.0)
