@@ -25,13 +25,14 @@ RuntimeDep = Annotated[Runtime, Depends(_runtime)]
 CeleryDep = Annotated[Celery, Depends(_celery)]
 
 
-def load_job(runtime: Runtime, job_id: str) -> JobView:
-    """The job, or 404 ``job_not_found`` (also for ids that cannot be ours)."""
+def load_job(runtime: Runtime, job_id: str, tenant: str | None) -> JobView:
+    """The job of ``tenant``, or 404 ``job_not_found`` (also for another tenant's job
+    and for ids that cannot be ours: a tenant cannot tell them apart)."""
     try:
         check_job_id(job_id)
     except UnsafeName:
         raise ApiError(404, "job_not_found", f"No job {job_id!r}.") from None
     job = runtime.ledger.get(job_id)
-    if job is None:
+    if job is None or job.tenant != tenant:
         raise ApiError(404, "job_not_found", f"No job {job_id!r}.")
     return job

@@ -10,6 +10,8 @@ from fastapi import FastAPI
 from app.errors import install_error_handlers
 from app.routers import artifacts, events, health, jobs, web
 from app.upload import remove_stale_uploads
+from jobs.keys import KeyStore
+from jobs.limits import IdempotencyStore, RateLimiter
 from jobs.logs import configure_logging
 from jobs.queue import make_celery
 from jobs.runtime import open_runtime
@@ -23,7 +25,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         configure_logging(settings.log_level)
-        app.state.runtime = open_runtime(settings)
+        app.state.runtime = runtime = open_runtime(settings)
+        engine = runtime.ledger.engine
+        app.state.keys = KeyStore(engine)
+        app.state.limiter = RateLimiter(engine, requests=settings.rate_limit_requests,
+                                        window_s=settings.rate_limit_window_s)
+        app.state.idempotency = IdempotencyStore(engine, ttl_s=settings.idempotency_ttl_s)
         remove_stale_uploads(settings.upload_tmp_dir)
         app.state.celery = make_celery(settings)
         yield

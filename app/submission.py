@@ -8,8 +8,11 @@ no files behind.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
+import re
+import time
 from pathlib import Path
 from typing import Any
 
@@ -17,17 +20,25 @@ from celery import Celery
 
 from app.errors import ApiError, from_invalid_input
 from app.upload import Part, safe_filename
+from jobs.keys import KeyView
 from jobs.ledger import JobView, new_job_id
+from jobs.limits import ANONYMOUS_SCOPE, IdempotencyConflict, IdempotencyStore
 from jobs.params import InvalidParams, JobParams, parse_params
 from jobs.queue import enqueue_reconstruct
 from jobs.runtime import Runtime
+from jobs.settings import Settings
+from jobs.webhooks import InvalidCallback, check_callback_url
 from pipeline.errors import InvalidInput
 from pipeline.stl import read_stl
 
 log = logging.getLogger(__name__)
 
 MESH_PARTS = ("file", "design_space", "non_design")
-TEXT_PARTS = ("params", "load_case")
+TEXT_PARTS = ("params", "callback_url")
+#: what an Idempotency-Key may look like (printable ASCII, no spaces)
+_IDEMPOTENCY_KEY = re.compile(r"^[\x21-\x7e]{1,255}$")
+#: how long a replay waits for the job a concurrent request with the same key is creating
+REPLAY_WAIT_S = 10.0
 #: upload part -> role in the job's inputs (and pipeline.run.JobInputs field)
 ROLE_OF_PART = {"file": "model", "design_space": "design_space", "non_design": "non_design",
                 "load_case": "load_case"}
@@ -68,10 +79,91 @@ def check_load_case(part: Part) -> None:
         raise ApiError(422, "invalid_load_case", "load_case must be a JSON object.")
 
 
-def create_job(runtime: Runtime, celery: Celery, parts: dict[str, Part], params: JobParams
-               ) -> JobView:
+def check_idempotency_key(value: str | None) -> str | None:
+    if value is None:
+        return None
+    if not _IDEMPOTENCY_KEY.fullmatch(value):
+        raise ApiError(422, "invalid_request",
+                       "Idempotency-Key must be 1 to 255 printable ASCII characters.")
+    return value
+
+
+def callback_for(settings: Settings, parts: dict[str, Part], key: KeyView | None) -> str | None:
+    """The job's webhook target: the ``callback_url`` part, else the key's default."""
+    url = parts["callback_url"].read_text().strip() if "callback_url" in parts else ""
+    url = url or (key.callback_url if key is not None else None) or ""
+    if not url:
+        return None
+    if settings.webhook_secret is None:
+        raise ApiError(422, "webhooks_not_configured", "This service sends no webhooks "
+                       "(TO2CAD_WEBHOOK_SECRET is not set); omit callback_url.")
+    try:
+        return check_callback_url(url, allow_private=settings.webhook_allow_private)
+    except InvalidCallback as exc:
+        raise ApiError(422, "invalid_callback_url", str(exc)) from exc
+
+
+def fingerprint(parts: dict[str, Part]) -> str:
+    """SHA-256 over the parts' names and contents: equal for equal bodies, whatever
+    the multipart boundary or part order."""
+    digest = hashlib.sha256()
+    for name in sorted(parts):
+        digest.update(f"{name}\0{parts[name].size}\0".encode())
+        with open(parts[name].path, "rb") as handle:
+            while chunk := handle.read(1 << 20):
+                digest.update(chunk)
+    return digest.hexdigest()
+
+
+def submit(runtime: Runtime, celery: Celery, idempotency: IdempotencyStore,
+           parts: dict[str, Part], params: JobParams, *, tenant: str | None,
+           callback_url: str | None, idempotency_key: str | None) -> tuple[JobView, bool]:
+    """Create the job, or find the one this Idempotency-Key made; (job, created)."""
+    if idempotency_key is None:
+        check_active_limit(runtime, tenant)
+        return create_job(runtime, celery, parts, params, tenant=tenant,
+                          callback_url=callback_url), True
+    scope = tenant or ANONYMOUS_SCOPE
+    try:
+        job_id, fresh = idempotency.reserve(scope, idempotency_key, fingerprint(parts),
+                                            new_job_id())
+    except IdempotencyConflict as exc:
+        raise ApiError(409, "idempotency_key_reused", "This Idempotency-Key was used with a "
+                       f"different request (job {exc.job_id}).") from exc
+    if not fresh:
+        return _replayed(runtime, job_id), False
+    try:
+        check_active_limit(runtime, tenant)
+        return create_job(runtime, celery, parts, params, tenant=tenant,
+                          callback_url=callback_url, job_id=job_id), True
+    except BaseException:
+        idempotency.release(scope, idempotency_key, job_id)
+        raise
+
+
+def _replayed(runtime: Runtime, job_id: str) -> JobView:
+    deadline = time.monotonic() + REPLAY_WAIT_S
+    while (job := runtime.ledger.get(job_id)) is None:
+        if time.monotonic() > deadline:  # the first request failed after reserving the key
+            raise ApiError(409, "idempotency_key_in_use", "A request with this "
+                           "Idempotency-Key is still being processed; retry.",
+                           headers={"Retry-After": "1"})
+        time.sleep(0.1)
+    return job
+
+
+def check_active_limit(runtime: Runtime, tenant: str | None) -> None:
+    limit = runtime.settings.max_active_jobs_per_tenant
+    if limit and runtime.ledger.count_active(tenant) >= limit:
+        raise ApiError(429, "too_many_active_jobs", f"At most {limit} queued or running jobs "
+                       "per tenant; retry when one has finished.", headers={"Retry-After": "10"})
+
+
+def create_job(runtime: Runtime, celery: Celery, parts: dict[str, Part], params: JobParams, *,
+               tenant: str | None = None, callback_url: str | None = None,
+               job_id: str | None = None) -> JobView:
     """Store the parts, insert the job row, enqueue the task (undoing all on failure)."""
-    job_id = new_job_id()
+    job_id = job_id or new_job_id()
     files: dict[str, str] = {}
     inputs: dict[str, Any] = {
         "files": files, "model_filename": safe_filename(parts["file"].filename, "model.stl"),
@@ -83,7 +175,8 @@ def create_job(runtime: Runtime, celery: Celery, parts: dict[str, Part], params:
                 stored = runtime.storage.put_file(job_id, "inputs", STORED_NAME[role],
                                                   parts[part_name].path, move=True)
                 files[role] = stored.name
-        job = runtime.ledger.create(params.model_dump(mode="json"), inputs, job_id=job_id)
+        job = runtime.ledger.create(params.model_dump(mode="json"), inputs, job_id=job_id,
+                                    tenant=tenant, callback_url=callback_url)
         created = True
         try:
             enqueue_reconstruct(celery, job_id)

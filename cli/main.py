@@ -51,6 +51,15 @@ def build_parser() -> argparse.ArgumentParser:
     wrk.add_argument("--hostname", "-n", default=None, help="Celery node name")
 
     sub.add_parser("migrate", help="apply the ledger's database migrations and exit")
+
+    keys = sub.add_parser("keys", help="API keys of tenants (create prints the key once)")
+    keys_sub = keys.add_subparsers(dest="keys_command", required=True)
+    create = keys_sub.add_parser("create", help="a new key; the key is the last output line")
+    create.add_argument("--tenant", required=True)
+    create.add_argument("--callback-url", default=None, help="default webhook of its jobs")
+    keys_sub.add_parser("list", help="key ids, tenants, state (never the keys)")
+    revoke = keys_sub.add_parser("revoke", help="revoke a key by its id")
+    revoke.add_argument("key_id")
     return parser
 
 
@@ -66,6 +75,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return commands.worker(args.concurrency, args.loglevel, args.hostname)
     if args.command == "migrate":
         return commands.migrate()
+    if args.command == "keys":
+        return commands.keys(args)
     raise AssertionError(args.command)
 
 

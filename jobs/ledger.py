@@ -8,6 +8,7 @@ objects, so callers cannot lazy-load across processes or sessions.
 
 from __future__ import annotations
 
+import builtins
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -19,7 +20,7 @@ from sqlalchemy import Engine, delete, func, select, text, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, selectinload, sessionmaker
 
-from jobs.models import Artifact, Job, StageEvent, utcnow
+from jobs.models import Artifact, Job, StageEvent, WebhookDelivery, utcnow
 from jobs.states import ALLOWED_PREDECESSORS, IllegalTransition, JobStatus
 
 
@@ -41,6 +42,20 @@ class StageView:
 
 
 @dataclass(frozen=True)
+class DeliveryView:
+    attempt: int
+    url: str
+    at: datetime
+    status_code: int | None
+    error: str | None
+    seconds: float | None
+
+    @property
+    def ok(self) -> bool:
+        return self.status_code is not None and 200 <= self.status_code < 300
+
+
+@dataclass(frozen=True)
 class JobView:
     id: str
     status: JobStatus
@@ -58,7 +73,18 @@ class JobView:
     finished_at: datetime | None
     artifacts: tuple[ArtifactView, ...] = field(default=())
     stages: tuple[StageView, ...] = field(default=())
+    tenant: str | None = None
+    callback_url: str | None = None
+    heartbeat_at: datetime | None = None
+    requeues: int = 0
+    deliveries: tuple[DeliveryView, ...] = field(default=())
 
+
+class AnyTenant:
+    """Marker: a ledger query over every tenant's jobs."""
+
+
+ANY_TENANT = AnyTenant()
 
 DONE_STAGE = "done"
 
@@ -86,6 +112,10 @@ def _view(job: Job) -> JobView:
             for a in job.artifacts
         ),
         stages=tuple(StageView(e.stage, e.started_at, e.finished_at, e.seconds) for e in latest),
+        tenant=job.tenant, callback_url=job.callback_url, heartbeat_at=job.heartbeat_at,
+        requeues=job.requeues or 0,
+        deliveries=tuple(DeliveryView(d.attempt, d.url, d.at, d.status_code, d.error, d.seconds)
+                         for d in job.deliveries),
     )
 
 
@@ -119,12 +149,22 @@ class Ledger:
             return JobStatus(value) if value is not None else None
 
     def list(
-        self, *, status: JobStatus | None = None, limit: int = 50, offset: int = 0
+        self, *, status: JobStatus | None = None, limit: int = 50, offset: int = 0,
+        tenant: str | None | AnyTenant = ANY_TENANT,
     ) -> tuple[list[JobView], int]:
-        """Jobs newest first, and the total count matching ``status``."""
+        """Jobs newest first, and the total count matching ``status``.
+
+        ``tenant``: only that tenant's jobs (None: jobs submitted without a key;
+        ``ANY_TENANT``: every job, for the service's own maintenance).
+        """
         with self._session() as session:
             query = select(Job).options(*_LOAD_ALL)
             count = select(func.count()).select_from(Job)
+            if not isinstance(tenant, AnyTenant):
+                query = query.where(Job.tenant.is_(None) if tenant is None
+                                    else Job.tenant == tenant)
+                count = count.where(Job.tenant.is_(None) if tenant is None
+                                    else Job.tenant == tenant)
             if status is not None:
                 query = query.where(Job.status == status.value)
                 count = count.where(Job.status == status.value)
@@ -132,14 +172,28 @@ class Ledger:
             jobs = [_view(j) for j in session.scalars(query)]
             return jobs, int(session.scalar(count) or 0)
 
+    def count_active(self, tenant: str | None) -> int:
+        """Queued or running jobs of ``tenant``."""
+        with self._session() as session:
+            query = select(func.count()).select_from(Job).where(
+                Job.status.in_([JobStatus.QUEUED.value, JobStatus.RUNNING.value]),
+                Job.tenant.is_(None) if tenant is None else Job.tenant == tenant)
+            return int(session.scalar(query) or 0)
+
+    def count_by_status(self) -> dict[str, int]:
+        with self._session() as session:
+            rows = session.execute(select(Job.status, func.count()).group_by(Job.status))
+            return {str(status): int(n) for status, n in rows}
+
     # -- lifecycle ---------------------------------------------------------
 
-    def create(self, params: dict[str, Any], inputs: dict[str, Any], *, job_id: str | None = None
-               ) -> JobView:
+    def create(self, params: dict[str, Any], inputs: dict[str, Any], *, job_id: str | None = None,
+               tenant: str | None = None, callback_url: str | None = None) -> JobView:
         now = utcnow()
         job = Job(
             id=job_id or new_job_id(), status=JobStatus.QUEUED.value, stage=None, fraction=0.0,
             params=params, inputs=inputs, attempts=0, created_at=now, updated_at=now,
+            tenant=tenant, callback_url=callback_url, requeues=0,
         )
         with self._session() as session:
             session.add(job)
@@ -156,7 +210,7 @@ class Ledger:
             self._transition(
                 session, job_id, JobStatus.RUNNING,
                 attempts=Job.attempts + 1, started_at=now, stage=None, fraction=0.0,
-                worker=worker,
+                worker=worker, heartbeat_at=now,
             )
         return self.get(job_id)  # type: ignore[return-value]
 
@@ -184,7 +238,49 @@ class Ledger:
                     session.add(StageEvent(job_id=job_id, attempt=job.attempts, stage=top,
                                            started_at=now))
             job.stage, job.fraction, job.updated_at = stage, fraction, now
+            job.heartbeat_at = now
             return JobStatus.RUNNING
+
+    def heartbeat(self, job_id: str, *, worker: str | None = None) -> bool:
+        """Record a sign of life of the running attempt; False if the job is not running
+        (or ``worker`` no longer holds it)."""
+        query = update(Job).where(Job.id == job_id, Job.status == JobStatus.RUNNING.value)
+        if worker is not None:
+            query = query.where(Job.worker == worker)
+        with self._session() as session:
+            result = session.execute(query.values(heartbeat_at=utcnow()))
+            return bool(result.rowcount)  # type: ignore[attr-defined]
+
+    def stale_jobs(self, cutoff: datetime, *, limit: int = 100) -> builtins.list[JobView]:
+        """Running jobs whose last heartbeat is older than ``cutoff``."""
+        with self._session() as session:
+            query = (select(Job).options(*_LOAD_ALL)
+                     .where(Job.status == JobStatus.RUNNING.value,
+                            func.coalesce(Job.heartbeat_at, Job.updated_at) < cutoff)
+                     .order_by(Job.updated_at).limit(limit))
+            return [_view(j) for j in session.scalars(query)]
+
+    def queued_before(self, cutoff: datetime, *, limit: int = 100) -> builtins.list[JobView]:
+        """Queued jobs not touched since ``cutoff`` (created or last re-enqueued)."""
+        with self._session() as session:
+            query = (select(Job).options(*_LOAD_ALL)
+                     .where(Job.status == JobStatus.QUEUED.value, Job.updated_at < cutoff)
+                     .order_by(Job.updated_at).limit(limit))
+            return [_view(j) for j in session.scalars(query)]
+
+    def claim_requeue(self, job_id: str, cutoff: datetime) -> bool:
+        """Count a watchdog re-enqueue, unless another process claimed the job since
+        ``cutoff`` (so several watchdogs never re-enqueue one job twice)."""
+        now = utcnow()
+        with self._session() as session:
+            result = session.execute(
+                update(Job).where(
+                    Job.id == job_id,
+                    Job.status.in_([JobStatus.QUEUED.value, JobStatus.RUNNING.value]),
+                    func.coalesce(Job.heartbeat_at, Job.updated_at) < cutoff,
+                    Job.updated_at < cutoff)
+                .values(requeues=Job.requeues + 1, heartbeat_at=now, updated_at=now))
+            return bool(result.rowcount)  # type: ignore[attr-defined]
 
     def finish(self, job_id: str, status: JobStatus, *, error_code: str | None = None,
                error_message: str | None = None) -> JobView:
@@ -207,6 +303,7 @@ class Ledger:
 
     def delete(self, job_id: str) -> bool:
         with self._session() as session:
+            session.execute(delete(WebhookDelivery).where(WebhookDelivery.job_id == job_id))
             session.execute(delete(StageEvent).where(StageEvent.job_id == job_id))
             session.execute(delete(Artifact).where(Artifact.job_id == job_id))
             result = session.execute(delete(Job).where(Job.id == job_id))
@@ -243,12 +340,21 @@ class Ledger:
                 continue  # a concurrent insert of the same name won; update it instead
         raise RuntimeError(f"could not record artifact {name} of job {job_id}")
 
+    def record_delivery(self, job_id: str, attempt: int, url: str, *, status_code: int | None,
+                        error: str | None, seconds: float) -> None:
+        with self._session() as session:
+            if session.get(Job, job_id) is None:
+                return  # deleted meanwhile
+            session.add(WebhookDelivery(job_id=job_id, attempt=attempt, url=url, at=utcnow(),
+                                        status_code=status_code, error=error, seconds=seconds))
+
     def delete_artifacts(self, job_id: str) -> None:
         with self._session() as session:
             session.execute(delete(Artifact).where(Artifact.job_id == job_id))
 
 
-_LOAD_ALL = (selectinload(Job.artifacts), selectinload(Job.stage_events))
+_LOAD_ALL = (selectinload(Job.artifacts), selectinload(Job.stage_events),
+             selectinload(Job.deliveries))
 
 
 def _close_open_stages(session: Session, job_id: str, now: datetime) -> None:

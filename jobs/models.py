@@ -68,6 +68,13 @@ class Job(Base):
     started_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
     finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
     updated_at: Mapped[datetime] = mapped_column(UTCDateTime())
+    #: the API key's tenant that submitted the job (None: submitted without keys)
+    tenant: Mapped[str | None] = mapped_column(String(64), index=True)
+    callback_url: Mapped[str | None] = mapped_column(Text)
+    #: last sign of life of the task running the current attempt
+    heartbeat_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+    #: times the watchdog re-enqueued the job
+    requeues: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
 
     artifacts: Mapped[list[Artifact]] = relationship(
         back_populates="job", cascade="all, delete-orphan", passive_deletes=True,
@@ -76,6 +83,10 @@ class Job(Base):
     stage_events: Mapped[list[StageEvent]] = relationship(
         back_populates="job", cascade="all, delete-orphan", passive_deletes=True,
         order_by="StageEvent.id",
+    )
+    deliveries: Mapped[list[WebhookDelivery]] = relationship(
+        back_populates="job", cascade="all, delete-orphan", passive_deletes=True,
+        order_by="WebhookDelivery.id",
     )
 
 
@@ -108,3 +119,56 @@ class StageEvent(Base):
     seconds: Mapped[float | None] = mapped_column(Float)
 
     job: Mapped[Job] = relationship(back_populates="stage_events")
+
+
+class WebhookDelivery(Base):
+    """One POST of a job's terminal state to its ``callback_url``."""
+
+    __tablename__ = "webhook_deliveries"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    job_id: Mapped[str] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), index=True)
+    attempt: Mapped[int] = mapped_column(Integer)
+    url: Mapped[str] = mapped_column(Text)
+    at: Mapped[datetime] = mapped_column(UTCDateTime())
+    status_code: Mapped[int | None] = mapped_column(Integer)
+    error: Mapped[str | None] = mapped_column(Text)
+    seconds: Mapped[float | None] = mapped_column(Float)
+
+    job: Mapped[Job] = relationship(back_populates="deliveries")
+
+
+class ApiKey(Base):
+    """An API key of a tenant; only the SHA-256 of the key is stored."""
+
+    __tablename__ = "api_keys"
+
+    id: Mapped[str] = mapped_column(String(16), primary_key=True)
+    tenant: Mapped[str] = mapped_column(String(64), index=True)
+    key_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    callback_url: Mapped[str | None] = mapped_column(Text)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime())
+    revoked_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+
+
+class IdempotencyKey(Base):
+    """``Idempotency-Key`` of a ``POST /v1/jobs``: which job, for which request body."""
+
+    __tablename__ = "idempotency_keys"
+
+    scope: Mapped[str] = mapped_column(String(64), primary_key=True)
+    key: Mapped[str] = mapped_column(String(255), primary_key=True)
+    request_hash: Mapped[str] = mapped_column(String(64))
+    job_id: Mapped[str] = mapped_column(String(32))
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime())
+    expires_at: Mapped[datetime] = mapped_column(UTCDateTime())
+
+
+class RateWindow(Base):
+    """Requests of one API key in one fixed rate-limit window."""
+
+    __tablename__ = "rate_windows"
+
+    key_id: Mapped[str] = mapped_column(String(16), primary_key=True)
+    window_start: Mapped[int] = mapped_column(BigInteger, primary_key=True)
+    count: Mapped[int] = mapped_column(Integer)

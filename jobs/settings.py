@@ -40,6 +40,29 @@ class Settings(BaseSettings):
     broker_polling_interval_s: float = Field(default=0.5, gt=0, le=10)
     sse_poll_interval_s: float = Field(default=0.5, gt=0, le=10)
     log_level: str = Field(default="INFO", pattern=r"^(DEBUG|INFO|WARNING|ERROR|CRITICAL)$")
+    # -- tenants and limits (docs/architecture.md, "Keys, tenants, limits")
+    require_auth: bool = Field(default=False, description="Keys required even if none exist.")
+    rate_limit_requests: int = Field(default=600, ge=0, description="Per key and window; 0: off.")
+    rate_limit_window_s: int = Field(default=60, ge=1, le=86_400)
+    max_active_jobs_per_tenant: int = Field(default=50, ge=0, description="0: unlimited.")
+    idempotency_ttl_s: float = Field(default=86_400, gt=0)
+    # -- webhooks
+    public_url: str | None = Field(default=None, pattern=r"^https?://",
+                                   description="Base of URLs in webhook bodies.")
+    webhook_secret: str | None = Field(default=None, min_length=16,
+                                       description="HMAC-SHA256 key; unset: no callbacks.")
+    webhook_allow_private: bool = Field(default=False,
+                                        description="Allow loopback/private callback targets.")
+    webhook_max_attempts: int = Field(default=6, ge=1, le=20)
+    webhook_backoff_s: float = Field(default=2.0, gt=0, le=3600)
+    webhook_timeout_s: float = Field(default=10.0, gt=0, le=120)
+    # -- heartbeats, watchdog, memory ceiling
+    heartbeat_interval_s: float = Field(default=10.0, gt=0, le=600)
+    heartbeat_timeout_s: float = Field(default=120.0, gt=0)
+    watchdog_interval_s: float = Field(default=15.0, gt=0, le=3600)
+    watchdog_max_requeues: int = Field(default=3, ge=0, le=100)
+    task_memory_limit_mb: int | None = Field(default=None, ge=64,
+                                             description="RLIMIT_AS of a task; unset: none.")
 
     @field_validator("data_dir")
     @classmethod
@@ -49,7 +72,9 @@ class Settings(BaseSettings):
             raise ValueError("TO2CAD_DATA_DIR must not be the filesystem root")
         return value
 
-    @field_validator("database_url", "broker_url", mode="before")
+    @field_validator("database_url", "broker_url", "webhook_secret", "task_memory_limit_mb",
+                     "public_url",
+                     mode="before")
     @classmethod
     def _blank_is_unset(cls, value: Any) -> Any:
         if isinstance(value, str) and not value.strip():
@@ -79,6 +104,8 @@ class Settings(BaseSettings):
             raise ValueError(
                 "TO2CAD_BROKER_VISIBILITY_TIMEOUT_S must be longer than the hard time limit"
             )
+        if self.heartbeat_timeout_s <= 2 * self.heartbeat_interval_s:
+            raise ValueError("TO2CAD_HEARTBEAT_TIMEOUT_S must exceed twice the heartbeat interval")
         return self
 
     # -- derived values ---------------------------------------------------

@@ -17,6 +17,7 @@ from fastapi import APIRouter, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
+from app.auth import PrincipalDep
 from app.deps import RuntimeDep, load_job
 from app.schemas import job_out
 from jobs.runtime import Runtime
@@ -27,8 +28,9 @@ KEEPALIVE_S = 15.0
 
 @router.get("/events", response_class=StreamingResponse,
             responses={200: {"content": {"text/event-stream": {}}}})
-def job_events(job_id: str, request: Request, runtime: RuntimeDep) -> StreamingResponse:
-    load_job(runtime, job_id)  # 404 before the stream starts
+def job_events(job_id: str, request: Request, runtime: RuntimeDep, caller: PrincipalDep
+               ) -> StreamingResponse:
+    load_job(runtime, job_id, caller.tenant)  # 404 before the stream starts
     return StreamingResponse(
         _stream(request, runtime, job_id), media_type="text/event-stream",
         headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},

@@ -5,14 +5,22 @@ from __future__ import annotations
 import logging
 from typing import Annotated
 
-from fastapi import APIRouter, Query, Request, Response
+from fastapi import APIRouter, Header, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 
+from app.auth import PrincipalDep
 from app.deps import CeleryDep, RuntimeDep, load_job
 from app.schemas import JobList, JobOut, job_out
-from app.submission import MESH_PARTS, create_job, validate_parts
+from app.submission import (
+    MESH_PARTS,
+    TEXT_PARTS,
+    callback_for,
+    check_idempotency_key,
+    submit,
+    validate_parts,
+)
 from app.upload import MultipartUpload
-from jobs.queue import revoke
+from jobs.queue import enqueue_webhook, revoke
 from jobs.states import IllegalTransition, JobStatus
 
 log = logging.getLogger(__name__)
@@ -29,6 +37,7 @@ _UPLOAD_DOC = {
                 "design_space": {"type": "string", "format": "binary"},
                 "non_design": {"type": "string", "format": "binary"},
                 "load_case": {"type": "string", "format": "binary", "description": "JSON"},
+                "callback_url": {"type": "string", "description": "webhook target (http/https)"},
             },
         }}},
     }
@@ -36,52 +45,73 @@ _UPLOAD_DOC = {
 
 
 @router.post("", status_code=202, response_model=JobOut, openapi_extra=_UPLOAD_DOC)
-async def submit_job(request: Request, response: Response, runtime: RuntimeDep,
-                     celery: CeleryDep) -> JobOut:
-    """Upload an STL (multipart) and queue its reconstruction."""
+async def submit_job(
+        request: Request, response: Response, runtime: RuntimeDep, celery: CeleryDep,
+        caller: PrincipalDep,
+        idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key")] = None,
+) -> JobOut:
+    """Upload an STL (multipart) and queue its reconstruction.
+
+    With an ``Idempotency-Key`` header, a repeat of the same request returns the
+    job the first one created (header ``Idempotent-Replayed: true``).
+    """
     settings = runtime.settings
+    key = check_idempotency_key(idempotency_key)
     with MultipartUpload(settings.upload_tmp_dir, file_parts=set(MESH_PARTS) | {"load_case"},
-                         text_parts={"params"}, max_bytes=settings.max_upload_bytes) as upload:
+                         text_parts=set(TEXT_PARTS), max_bytes=settings.max_upload_bytes
+                         ) as upload:
         parts = await upload.read(request.headers.get("content-type"),
                                   request.headers.get("content-length"), request.stream())
         params = await run_in_threadpool(validate_parts, parts, settings.max_triangles)
-        job = await run_in_threadpool(create_job, runtime, celery, parts, params)
+        callback = await run_in_threadpool(callback_for, settings, parts, caller.key)
+        job, created = await run_in_threadpool(
+            submit, runtime, celery, request.app.state.idempotency, parts, params,
+            tenant=caller.tenant, callback_url=callback, idempotency_key=key)
     response.headers["Location"] = str(request.url_for("get_job", job_id=job.id))
+    if not created:
+        response.headers["Idempotent-Replayed"] = "true"
     return job_out(request, job)
 
 
 @router.get("", response_model=JobList)
-def list_jobs(request: Request, runtime: RuntimeDep,
+def list_jobs(request: Request, runtime: RuntimeDep, caller: PrincipalDep,
               status: Annotated[JobStatus | None, Query()] = None,
               limit: Annotated[int, Query(ge=1, le=200)] = 50,
               offset: Annotated[int, Query(ge=0)] = 0) -> JobList:
     """Jobs newest first; ``next_offset`` is null on the last page."""
-    jobs, total = runtime.ledger.list(status=status, limit=limit, offset=offset)
+    jobs, total = runtime.ledger.list(status=status, limit=limit, offset=offset,
+                                       tenant=caller.tenant)
     next_offset = offset + len(jobs) if offset + len(jobs) < total else None
     return JobList(items=[job_out(request, j) for j in jobs], total=total, limit=limit,
                    offset=offset, next_offset=next_offset)
 
 
 @router.get("/{job_id}", response_model=JobOut, name="get_job")
-def get_job(job_id: str, request: Request, runtime: RuntimeDep) -> JobOut:
-    return job_out(request, load_job(runtime, job_id))
+def get_job(job_id: str, request: Request, runtime: RuntimeDep, caller: PrincipalDep
+            ) -> JobOut:
+    return job_out(request, load_job(runtime, job_id, caller.tenant))
 
 
 @router.delete("/{job_id}", response_model=JobOut, responses={204: {"description": "Deleted"}})
-def delete_job(job_id: str, request: Request, runtime: RuntimeDep, celery: CeleryDep
-               ) -> JobOut | Response:
+def delete_job(job_id: str, request: Request, runtime: RuntimeDep, celery: CeleryDep,
+               caller: PrincipalDep) -> JobOut | Response:
     """Cancel a queued/running job (200, the cancelled job) or delete a finished one (204)."""
-    job = load_job(runtime, job_id)
+    job = load_job(runtime, job_id, caller.tenant)
     if not job.status.is_terminal:
         try:
             job = runtime.ledger.cancel(job_id)
         except IllegalTransition:
-            job = load_job(runtime, job_id)  # it finished meanwhile: delete it below
+            job = load_job(runtime, job_id, caller.tenant)  # finished meanwhile: delete it
         else:
             try:
                 revoke(celery, job.task_id or job_id)
             except Exception as exc:  # the worker still stops at its next progress report
                 log.warning("revoke failed: %s", exc, extra={"job_id": job_id})
+            if job.callback_url:
+                try:
+                    enqueue_webhook(celery, job_id)
+                except Exception as exc:
+                    log.error("webhook enqueue failed: %s", exc, extra={"job_id": job_id})
             return job_out(request, job)
     runtime.storage.delete_job(job_id)
     runtime.ledger.delete(job_id)

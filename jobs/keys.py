@@ -1,0 +1,96 @@
+"""API keys of tenants: created once, shown once, stored only as a SHA-256 hash.
+
+A key reads ``t2c_<id>_<secret>``: ``id`` (public, 12 hex digits) names the key
+in ``to2cad keys list|revoke`` and in logs; ``secret`` (32 random bytes,
+url-safe) makes it unguessable. Because the secret has 256 bits of entropy a
+plain SHA-256 is a safe verifier (no slow password hash needed), and lookups
+by hash are one indexed query.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+import secrets
+from dataclasses import dataclass
+from datetime import datetime
+
+from sqlalchemy import Engine, func, select, update
+from sqlalchemy.orm import sessionmaker
+
+from jobs.models import ApiKey, utcnow
+
+KEY_PREFIX = "t2c_"
+_TENANT = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+
+
+class InvalidTenant(ValueError):
+    pass
+
+
+@dataclass(frozen=True)
+class KeyView:
+    id: str
+    tenant: str
+    callback_url: str | None
+    created_at: datetime
+    revoked_at: datetime | None
+
+    @property
+    def is_revoked(self) -> bool:
+        return self.revoked_at is not None
+
+
+def hash_key(key: str) -> str:
+    return hashlib.sha256(key.encode("utf-8")).hexdigest()
+
+
+def _view(row: ApiKey) -> KeyView:
+    return KeyView(row.id, row.tenant, row.callback_url, row.created_at, row.revoked_at)
+
+
+class KeyStore:
+    """API keys over the ledger's engine."""
+
+    def __init__(self, engine: Engine) -> None:
+        self._sessions = sessionmaker(engine, expire_on_commit=False)
+
+    def create(self, tenant: str, *, callback_url: str | None = None) -> tuple[KeyView, str]:
+        """A new key of ``tenant``: its record and the key itself (never stored)."""
+        if not _TENANT.fullmatch(tenant):
+            raise InvalidTenant(f"invalid tenant name {tenant!r} (letters, digits, _ . -)")
+        key_id = secrets.token_hex(6)
+        key = f"{KEY_PREFIX}{key_id}_{secrets.token_urlsafe(32)}"
+        row = ApiKey(id=key_id, tenant=tenant, key_hash=hash_key(key), callback_url=callback_url,
+                     created_at=utcnow(), revoked_at=None)
+        with self._sessions() as session, session.begin():
+            session.add(row)
+        return _view(row), key
+
+    def list(self, *, tenant: str | None = None) -> list[KeyView]:
+        with self._sessions() as session:
+            query = select(ApiKey).order_by(ApiKey.tenant, ApiKey.created_at)
+            if tenant is not None:
+                query = query.where(ApiKey.tenant == tenant)
+            return [_view(row) for row in session.scalars(query)]
+
+    def revoke(self, key_id: str) -> bool:
+        """Revoke the key (idempotent); False if no such key."""
+        with self._sessions() as session, session.begin():
+            row = session.get(ApiKey, key_id)
+            if row is None:
+                return False
+            if row.revoked_at is None:
+                session.execute(update(ApiKey).where(ApiKey.id == key_id)
+                                .values(revoked_at=utcnow()))
+            return True
+
+    def lookup(self, key: str) -> KeyView | None:
+        """The record of ``key`` (revoked or not), or None for an unknown key."""
+        with self._sessions() as session:
+            row = session.scalar(select(ApiKey).where(ApiKey.key_hash == hash_key(key)))
+            return _view(row) if row is not None else None
+
+    def any_exist(self) -> bool:
+        with self._sessions() as session:
+            return bool(session.scalar(select(func.count()).select_from(ApiKey)))
