@@ -16,7 +16,7 @@ from celery import Celery
 from kombu import Exchange, Queue
 
 from jobs.settings import Settings
-from jobs.tasks import RECONSTRUCT_TASK
+from jobs.tasks import RECONSTRUCT_TASK, WEBHOOK_TASK
 
 
 def make_celery(settings: Settings, *, include: Sequence[str] = ()) -> Celery:
@@ -46,7 +46,8 @@ def make_celery(settings: Settings, *, include: Sequence[str] = ()) -> Celery:
         task_default_queue=queue,
         task_default_exchange=queue,
         task_default_routing_key=queue,
-        task_routes={RECONSTRUCT_TASK: {"queue": queue, "routing_key": queue}},
+        task_routes={name: {"queue": queue, "routing_key": queue}
+                     for name in (RECONSTRUCT_TASK, WEBHOOK_TASK)},
         worker_hijack_root_logger=False,
         worker_send_task_events=False,
         enable_utc=True,
@@ -60,6 +61,14 @@ def enqueue_reconstruct(app: Celery, job_id: str) -> str:
     app.send_task(RECONSTRUCT_TASK, args=[job_id], task_id=job_id, retry=True,
                   retry_policy={"max_retries": 3, "interval_start": 0.2, "interval_step": 0.5})
     return job_id
+
+
+def enqueue_webhook(app: Celery, job_id: str, attempt: int = 1, *, countdown_s: float = 0.0
+                    ) -> None:
+    """Publish ``to2cad.webhook(job_id, attempt)``, optionally delayed."""
+    app.send_task(WEBHOOK_TASK, args=[job_id, attempt], countdown=countdown_s or None,
+                  retry=True,
+                  retry_policy={"max_retries": 3, "interval_start": 0.2, "interval_step": 0.5})
 
 
 def revoke(app: Celery, task_id: str) -> None:
