@@ -279,7 +279,7 @@ class Ledger:
                     Job.status.in_([JobStatus.QUEUED.value, JobStatus.RUNNING.value]),
                     func.coalesce(Job.heartbeat_at, Job.updated_at) < cutoff,
                     Job.updated_at < cutoff)
-                .values(requeues=Job.requeues + 1, heartbeat_at=now, updated_at=now))
+                .values(requeues=Job.requeues + 1, updated_at=now))
             return bool(result.rowcount)  # type: ignore[attr-defined]
 
     def finish(self, job_id: str, status: JobStatus, *, error_code: str | None = None,

@@ -76,6 +76,24 @@ def revoke(app: Celery, task_id: str) -> None:
     app.control.revoke(task_id, terminate=True, signal="SIGTERM")
 
 
+#: kombu's Redis transport keeps priorities 0, 3, 6, 9 in separate lists
+_REDIS_PRIORITY_STEPS = (0, 3, 6, 9)
+_REDIS_PRIORITY_SEP = "\x06\x16"
+
+
+def queue_depth(app: Celery, queue: str) -> int:
+    """Messages waiting in ``queue`` (not counting those a worker has taken)."""
+    options = app.conf.broker_transport_options or {}
+    if "data_folder_in" in options:  # filesystem broker: one file per message
+        folder = Path(options["data_folder_in"])
+        return sum(1 for _ in folder.glob(f"*.{queue}.msg")) if folder.is_dir() else 0
+    with app.connection_for_read() as connection:
+        client = connection.default_channel.client
+        keys = [queue if p == 0 else f"{queue}{_REDIS_PRIORITY_SEP}{p}"
+                for p in _REDIS_PRIORITY_STEPS]
+        return int(sum(client.llen(key) for key in keys))
+
+
 def check_broker(app: Celery, *, timeout_s: float = 3.0) -> None:
     """Raise if the broker cannot be reached within ``timeout_s``."""
     options = app.conf.broker_transport_options or {}

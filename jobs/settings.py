@@ -57,8 +57,10 @@ class Settings(BaseSettings):
     webhook_backoff_s: float = Field(default=2.0, gt=0, le=3600)
     webhook_timeout_s: float = Field(default=10.0, gt=0, le=120)
     # -- heartbeats, watchdog, memory ceiling
-    heartbeat_interval_s: float = Field(default=10.0, gt=0, le=600)
-    heartbeat_timeout_s: float = Field(default=120.0, gt=0)
+    heartbeat_timeout_s: float | None = Field(
+        default=None, gt=0, description="Unset: min(120 s, half the visibility timeout).")
+    heartbeat_interval_s: float | None = Field(
+        default=None, gt=0, le=600, description="Unset: a sixth of the heartbeat timeout.")
     watchdog_interval_s: float = Field(default=15.0, gt=0, le=3600)
     watchdog_max_requeues: int = Field(default=3, ge=0, le=100)
     task_memory_limit_mb: int | None = Field(default=None, ge=64,
@@ -73,7 +75,7 @@ class Settings(BaseSettings):
         return value
 
     @field_validator("database_url", "broker_url", "webhook_secret", "task_memory_limit_mb",
-                     "public_url",
+                     "public_url", "heartbeat_timeout_s", "heartbeat_interval_s",
                      mode="before")
     @classmethod
     def _blank_is_unset(cls, value: Any) -> Any:
@@ -104,11 +106,26 @@ class Settings(BaseSettings):
             raise ValueError(
                 "TO2CAD_BROKER_VISIBILITY_TIMEOUT_S must be longer than the hard time limit"
             )
-        if self.heartbeat_timeout_s <= 2 * self.heartbeat_interval_s:
+        if self.stale_after_s <= 2 * self.heartbeat_every_s:
             raise ValueError("TO2CAD_HEARTBEAT_TIMEOUT_S must exceed twice the heartbeat interval")
+        if self.stale_after_s >= self.broker_visibility_timeout_s:
+            # A message re-delivered after its worker died must find the heartbeat stale.
+            raise ValueError(
+                "TO2CAD_HEARTBEAT_TIMEOUT_S must be shorter than the broker visibility timeout")
         return self
 
     # -- derived values ---------------------------------------------------
+
+    @property
+    def stale_after_s(self) -> float:
+        """Heartbeat age after which a running job counts as abandoned."""
+        if self.heartbeat_timeout_s is not None:
+            return self.heartbeat_timeout_s
+        return min(120.0, self.broker_visibility_timeout_s / 2)
+
+    @property
+    def heartbeat_every_s(self) -> float:
+        return self.heartbeat_interval_s or self.stale_after_s / 6
 
     @property
     def max_upload_bytes(self) -> int:

@@ -95,6 +95,10 @@ class Storage(ABC):
     @abstractmethod
     def delete_job(self, job_id: str) -> None: ...
 
+    @abstractmethod
+    def delete_area(self, job_id: str, area: Area) -> None:
+        """Remove every file of one area of a job (best effort)."""
+
 
 class LocalStorage(Storage):
     """Per-job folders under ``root`` on a local or shared filesystem."""
@@ -170,6 +174,9 @@ class LocalStorage(Storage):
 
     def delete_job(self, job_id: str) -> None:
         shutil.rmtree(self.root / check_job_id(job_id), ignore_errors=True)
+
+    def delete_area(self, job_id: str, area: Area) -> None:
+        shutil.rmtree(self._path(job_id, area), ignore_errors=True)
 
 
 def _hash_file(path: Path) -> tuple[str, int]:

@@ -16,7 +16,7 @@ from jobs.queue import make_celery
 from jobs.settings import get_settings
 
 settings = get_settings()
-app = make_celery(settings, include=["worker.tasks"])
+app = make_celery(settings, include=["worker.tasks", "worker.webhooks"])
 
 
 @worker_init.connect

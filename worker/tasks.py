@@ -11,7 +11,19 @@ Failure policy (the worker itself survives all of them):
   ``OperationalError``, Redis connection errors): retried with exponential backoff;
 * anything else: job failed ``internal_error``, logged with the traceback;
 * the soft time limit: job failed ``time_limit_exceeded``; the hard limit (the
-  process is killed) is recorded by :meth:`JobTask.on_failure` in the parent.
+  process is killed) is recorded by :meth:`JobTask.on_failure` in the parent;
+* ``TO2CAD_TASK_MEMORY_LIMIT_MB``: the task runs under that ``RLIMIT_AS``; a
+  ``MemoryError`` fails the job ``memory_limit_exceeded`` (the limit is lifted
+  again afterwards, so the pool process serves the next task);
+* an artifact that cannot be written: retried like storage trouble, then
+  ``artifact_write_failed``; artifacts are recorded in the ledger only once all
+  are stored, so a failed write never leaves a partial set visible.
+
+While an attempt runs, a thread records a heartbeat every
+``TO2CAD_HEARTBEAT_INTERVAL_S``; the watchdog (``jobs.watchdog``) re-enqueues or
+fails running jobs whose heartbeat is older than ``TO2CAD_HEARTBEAT_TIMEOUT_S``,
+and a delivery of a job another live worker holds is dropped.
+Every terminal state enqueues ``to2cad.webhook`` if the job has a callback.
 
 Idempotency: a job already in a terminal state is never re-run; artifacts are
 stored and recorded by name, so a re-delivered job overwrites, never duplicates.
@@ -21,7 +33,12 @@ from __future__ import annotations
 
 import logging
 import os
+import resource
 import socket
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+from datetime import timedelta
 from typing import Any
 
 from celery import Task
@@ -33,7 +50,9 @@ from sqlalchemy.exc import OperationalError as DatabaseOperationalError
 
 from jobs.ledger import JobView, stage_name
 from jobs.logs import job_logger
+from jobs.models import utcnow
 from jobs.params import JobParams
+from jobs.queue import enqueue_webhook
 from jobs.runtime import Runtime, open_runtime
 from jobs.settings import get_settings
 from jobs.states import IllegalTransition, JobStatus
@@ -65,6 +84,10 @@ class JobCancelled(Exception):
     """Raised from the progress callback when the ledger says the job was cancelled."""
 
 
+class ArtifactWriteFailed(OSError):
+    """Storing an artifact failed (disk full, read-only, ...); nothing was recorded."""
+
+
 class JobTask(Task):
     """Base class recording failures Celery handles outside the task body."""
 
@@ -86,8 +109,11 @@ def reconstruct(self: Task, job_id: str) -> None:
     except RETRYABLE as exc:
         if self.request.retries >= self.max_retries:
             jlog.exception("transient failure persisted; giving up")
-            _fail(rt, job_id, "service_unavailable",
-                  f"Storage, database or broker unavailable: {exc}")
+            if isinstance(exc, ArtifactWriteFailed):
+                _fail(rt, job_id, "artifact_write_failed", f"Could not store an artifact: {exc}")
+            else:
+                _fail(rt, job_id, "service_unavailable",
+                      f"Storage, database or broker unavailable: {exc}")
             return
         countdown = rt.settings.task_retry_backoff_s * (2 ** self.request.retries)
         jlog.warning("transient failure, retrying in %.1f s: %s", countdown, exc)
@@ -103,20 +129,32 @@ def _reconstruct(rt: Runtime, job_id: str) -> None:
     if job.status.is_terminal:
         jlog.info("job already %s; not re-running", job.status.value)
         return
+    if job.status is JobStatus.RUNNING and _heartbeat_is_fresh(rt, job):
+        jlog.info("job is held by live worker %s; dropping this delivery", job.worker)
+        return
     if job.attempts >= MAX_WORKER_LOSSES + rt.settings.task_max_retries:
         _fail(rt, job_id, "worker_lost", "The job crashed its worker too many times.")
         return
+    me = f"{socket.gethostname()}:{os.getpid()}"
     try:
-        job = rt.ledger.start_attempt(job_id, worker=f"{socket.gethostname()}:{os.getpid()}")
+        job = rt.ledger.start_attempt(job_id, worker=me)
     except IllegalTransition:
         jlog.info("job was finished or cancelled before it started")
         return
     jlog.info("job started (attempt %d)", job.attempts)
     try:
-        _run(rt, job)
+        with _heartbeat(rt, job_id, me), _memory_ceiling(rt.settings.task_memory_limit_mb):
+            _run(rt, job)
     except JobCancelled:
         jlog.info("job cancelled; stopped cooperatively")
+    except MemoryError:
+        jlog.warning("memory limit exceeded")
+        _fail(rt, job_id, "memory_limit_exceeded", _MEMORY_MESSAGE)
     except PipelineError as exc:
+        if _caused_by(exc, MemoryError):
+            jlog.warning("memory limit exceeded (in a stage)")
+            _fail(rt, job_id, "memory_limit_exceeded", _MEMORY_MESSAGE)
+            return
         if _caused_by(exc, SoftTimeLimitExceeded):  # a stage wrapped the limit as its failure
             jlog.warning("soft time limit exceeded")
             _fail(rt, job_id, "time_limit_exceeded", "The job exceeded its time limit.")
@@ -129,8 +167,60 @@ def _reconstruct(rt: Runtime, job_id: str) -> None:
     except RETRYABLE:
         raise
     except Exception as exc:
+        if _caused_by(exc, MemoryError):
+            jlog.warning("memory limit exceeded (wrapped)")
+            _fail(rt, job_id, "memory_limit_exceeded", _MEMORY_MESSAGE)
+            return
         jlog.exception("internal error")
         _fail(rt, job_id, "internal_error", f"Internal error: {type(exc).__name__}.")
+
+
+_MEMORY_MESSAGE = "The job exceeded its memory limit (TO2CAD_TASK_MEMORY_LIMIT_MB)."
+
+
+def _heartbeat_is_fresh(rt: Runtime, job: JobView) -> bool:
+    if job.heartbeat_at is None:
+        return False
+    return utcnow() - job.heartbeat_at < timedelta(seconds=rt.settings.stale_after_s)
+
+
+@contextmanager
+def _heartbeat(rt: Runtime, job_id: str, worker: str) -> Iterator[None]:
+    """Record a heartbeat every interval from a thread while the block runs."""
+    stop = threading.Event()
+
+    def beat() -> None:
+        while not stop.wait(rt.settings.heartbeat_every_s):
+            try:
+                if not rt.ledger.heartbeat(job_id, worker=worker):
+                    return  # finished, cancelled, or taken over by another attempt
+            except Exception as exc:  # the database is down: the watchdog decides later
+                log.warning("heartbeat failed: %s", exc, extra={"job_id": job_id})
+
+    thread = threading.Thread(target=beat, name=f"heartbeat-{job_id[:8]}", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join(timeout=5)
+
+
+@contextmanager
+def _memory_ceiling(limit_mb: int | None) -> Iterator[None]:
+    """Run the block under ``RLIMIT_AS = limit_mb`` (soft limit), restored afterwards."""
+    if limit_mb is None:
+        yield
+        return
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    limit = limit_mb * 1024 * 1024
+    if hard != resource.RLIM_INFINITY:
+        limit = min(limit, hard)
+    resource.setrlimit(resource.RLIMIT_AS, (limit, hard))
+    try:
+        yield
+    finally:
+        resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
 
 
 def _run(rt: Runtime, job: JobView) -> None:
@@ -152,15 +242,22 @@ def _run(rt: Runtime, job: JobView) -> None:
     output = run_pipeline(inputs, params, on_progress=on_progress)
     if rt.ledger.status(job.id) is not JobStatus.RUNNING:
         raise JobCancelled(job.id)
-    for name, data in output.artifacts.items():
-        stored = rt.storage.put_bytes(job.id, "artifacts", name, bytes(data))
-        rt.ledger.put_artifact(job.id, name, size=stored.size, media_type=stored.media_type,
-                               sha256=stored.sha256)
+    stored = []
     try:
-        rt.ledger.finish(job.id, JobStatus.SUCCEEDED)
+        for name, data in output.artifacts.items():
+            stored.append(rt.storage.put_bytes(job.id, "artifacts", name, bytes(data)))
+    except OSError as exc:
+        rt.storage.delete_area(job.id, "artifacts")
+        raise ArtifactWriteFailed(exc.errno, f"{type(exc).__name__}: {exc}") from exc
+    for item in stored:  # only now visible: all artifacts or none
+        rt.ledger.put_artifact(job.id, item.name, size=item.size, media_type=item.media_type,
+                               sha256=item.sha256)
+    try:
+        done = rt.ledger.finish(job.id, JobStatus.SUCCEEDED)
     except IllegalTransition as exc:
         raise JobCancelled(job.id) from exc
     jlog.info("job succeeded", extra={"stage": "done"})
+    notify(done)
 
 
 def load_inputs(rt: Runtime, job: JobView) -> JobInputs:
@@ -194,6 +291,18 @@ def _caused_by(exc: BaseException, kind: type[BaseException]) -> bool:
 
 def _fail(rt: Runtime, job_id: str, code: str, message: str) -> None:
     try:
-        rt.ledger.finish(job_id, JobStatus.FAILED, error_code=code, error_message=message)
+        job = rt.ledger.finish(job_id, JobStatus.FAILED, error_code=code, error_message=message)
     except IllegalTransition:
         log.info("job already terminal; failure %s not recorded", code, extra={"job_id": job_id})
+        return
+    notify(job)
+
+
+def notify(job: JobView) -> None:
+    """Enqueue the webhook of a job that just reached a terminal state (never raises)."""
+    if not job.callback_url:
+        return
+    try:
+        enqueue_webhook(app, job.id)
+    except Exception as exc:
+        log.error("could not enqueue the webhook: %s", exc, extra={"job_id": job.id})

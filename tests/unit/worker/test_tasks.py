@@ -57,11 +57,12 @@ def test_terminal_job_is_not_rerun_and_redelivery_does_not_duplicate(rt: Runtime
     first = rt.ledger.get(job_id)
     _reconstruct(rt, job_id)  # duplicate delivery of a finished job: a no-op
     assert rt.ledger.get(job_id) == first
-    # A re-delivery of a job whose worker died (still "running") runs it again,
-    # overwriting the artifacts by name.
+    # A re-delivery of a job whose worker died (still "running", heartbeat stale)
+    # runs it again, overwriting the artifacts by name.
     with rt.ledger.engine.begin() as conn:
         from sqlalchemy import text
-        conn.execute(text("UPDATE jobs SET status='running' WHERE id=:j"), {"j": job_id})
+        conn.execute(text("UPDATE jobs SET status='running', heartbeat_at=:t WHERE id=:j"),
+                     {"j": job_id, "t": "2000-01-01 00:00:00.000000"})
     _reconstruct(rt, job_id)
     job = rt.ledger.get(job_id)
     assert job is not None and job.status is JobStatus.SUCCEEDED and job.attempts == 2
