@@ -8,7 +8,7 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 
 from app.errors import install_error_handlers
-from app.routers import artifacts, events, health, jobs, web
+from app.routers import artifacts, events, health, jobs, metrics, web
 from app.upload import remove_stale_uploads
 from jobs.keys import KeyStore
 from jobs.limits import IdempotencyStore, RateLimiter
@@ -16,6 +16,7 @@ from jobs.logs import configure_logging
 from jobs.queue import make_celery
 from jobs.runtime import open_runtime
 from jobs.settings import Settings, get_settings
+from jobs.watchdog import Watchdog
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -33,12 +34,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.idempotency = IdempotencyStore(engine, ttl_s=settings.idempotency_ttl_s)
         remove_stale_uploads(settings.upload_tmp_dir)
         app.state.celery = make_celery(settings)
+        watchdog = Watchdog(runtime, app.state.celery).start()
         yield
+        watchdog.stop()
         app.state.runtime.ledger.engine.dispose()
 
     app = FastAPI(title="to2cad", version="0.1.0", lifespan=lifespan,
                   summary="Topology-optimisation STL to STEP, GLB and FEA meshes.")
     install_error_handlers(app)
-    for module in (jobs, artifacts, events, health, web):
+    for module in (jobs, artifacts, events, health, metrics, web):
         app.include_router(module.router)
     return app
