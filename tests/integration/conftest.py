@@ -182,3 +182,16 @@ def pytest_terminal_summary(terminalreporter) -> None:  # type: ignore[no-untype
         terminalreporter.section("to2cad measured wall times")
         for line in TIMINGS:
             terminalreporter.write_line(line)
+
+
+@pytest.fixture
+def fresh_postgres_url(postgres_admin_url: str) -> Iterator[str]:
+    """A PostgreSQL database of this test alone (API keys must not leak into other tests)."""
+    import psycopg
+
+    name = f"to2cad_hard_{uuid.uuid4().hex[:10]}"
+    with psycopg.connect(postgres_admin_url, autocommit=True) as conn:
+        conn.execute(f'CREATE DATABASE "{name}"')
+    yield f"{postgres_admin_url.rsplit('/', 1)[0]}/{name}"
+    with psycopg.connect(postgres_admin_url, autocommit=True) as conn:
+        conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
