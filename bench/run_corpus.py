@@ -168,7 +168,8 @@ def main(argv: list[str] | None = None) -> int:
     ).stdout.strip()
     section = (
         f"## Corpus run {stamp} (commit {commit or '?'}, strategy `{args.strategy}`)\n\n"
-        f"Machine: {machine}. Each case in its own process; "wall s" is `run_pipeline` alone (imports excluded), peak RSS is the whole child process.\n\n"
+        f"Machine: {machine}. Each case in its own process; 'wall s' is `run_pipeline` "
+        "alone (imports excluded); peak RSS is the whole child process.\n\n"
         + _table(results, stage_names)
         + "\n\n"
     )
