@@ -251,6 +251,11 @@ class Ledger:
             result = session.execute(query.values(heartbeat_at=utcnow()))
             return bool(result.rowcount)  # type: ignore[attr-defined]
 
+    def clear_heartbeat(self, job_id: str) -> None:
+        """The current attempt gave the job up (a retry follows): no live holder."""
+        with self._session() as session:
+            session.execute(update(Job).where(Job.id == job_id).values(heartbeat_at=None))
+
     def stale_jobs(self, cutoff: datetime, *, limit: int = 100) -> builtins.list[JobView]:
         """Running jobs whose last heartbeat is older than ``cutoff``."""
         with self._session() as session:

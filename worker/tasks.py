@@ -115,6 +115,10 @@ def reconstruct(self: Task, job_id: str) -> None:
                 _fail(rt, job_id, "service_unavailable",
                       f"Storage, database or broker unavailable: {exc}")
             return
+        try:  # the retry must not find this attempt's heartbeat and think the job is held
+            rt.ledger.clear_heartbeat(job_id)
+        except RETRYABLE:
+            pass  # the database is down: the retry waits for the heartbeat to go stale
         countdown = rt.settings.task_retry_backoff_s * (2 ** self.request.retries)
         jlog.warning("transient failure, retrying in %.1f s: %s", countdown, exc)
         raise self.retry(exc=exc, countdown=countdown) from exc
