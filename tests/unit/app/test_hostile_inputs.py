@@ -1,0 +1,78 @@
+"""Hostile uploads at the door: path-traversal file names, billion-triangle headers."""
+
+from __future__ import annotations
+
+import struct
+import time
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from app.main import create_app
+from jobs.settings import Settings
+from tests.integration.samples import binary_stl, box_stl, box_triangles
+
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    from fastapi.testclient import TestClient
+
+HOSTILE_NAMES = [
+    "../../../../etc/passwd", "..\\..\\windows\\system32\\x.stl", "/etc/shadow",
+    "....//....//x.stl", "a/../../b.stl", "%2e%2e%2fx.stl", "model.stl\0.sh", ".hidden.stl",
+    "CON", "x" * 5000 + ".stl", "résumé 模型.stl", "\n\r.stl", "",
+]
+
+
+@pytest.fixture
+def settings(tmp_path: Path) -> Settings:
+    return Settings(data_dir=tmp_path / "data", log_level="WARNING")
+
+
+@pytest.fixture
+def client(settings: Settings) -> Iterator[TestClient]:
+    with TestClient(create_app(settings)) as c:
+        yield c
+
+
+@pytest.mark.parametrize("name", HOSTILE_NAMES)
+def test_path_traversal_file_names_are_stored_safely(client: TestClient, settings: Settings,
+                                                     tmp_path: Path, name: str) -> None:
+    before = {p for p in tmp_path.rglob("*")}
+    r = client.post("/v1/jobs", files={"file": (name, box_stl())})
+    if r.status_code != 202:  # refused outright (a 5000-byte part header): nothing stored
+        assert r.status_code == 422 and r.json()["error"]["code"] == "invalid_request", r.text
+        assert client.get("/v1/jobs").json()["total"] == 0
+        return
+    job_id = r.json()["id"]
+    job = client.app.state.runtime.ledger.get(job_id)  # type: ignore[attr-defined]
+    shown = job.inputs["model_filename"]
+    assert "/" not in shown and "\\" not in shown and ".." not in shown and "\0" not in shown
+    assert 0 < len(shown) <= 128 and not shown.startswith(".")
+    created = {p for p in tmp_path.rglob("*")} - before
+    job_dir = settings.storage_dir / job_id
+    for path in created:
+        assert path.resolve().is_relative_to(settings.data_dir.resolve()), path
+        assert path.is_dir() or path.is_relative_to(job_dir) or \
+            path.is_relative_to(settings.broker_dir), path
+    assert [p.name for p in (job_dir / "inputs").iterdir()] == ["model.stl"]
+
+
+@pytest.mark.parametrize("count", [3_000_000_000, 2**32 - 1])
+def test_billion_triangle_header_is_refused_at_once(client: TestClient, count: int) -> None:
+    data = binary_stl(box_triangles()[:4], count=count)
+    t0 = time.perf_counter()
+    r = client.post("/v1/jobs", files={"file": ("huge.stl", data)})
+    assert time.perf_counter() - t0 < 2.0
+    assert r.status_code == 422 and r.json()["error"]["code"] == "too_many_triangles", r.text
+    assert client.get("/v1/jobs").json()["total"] == 0
+
+
+def test_count_lying_in_a_header_the_size_matches_is_refused(client: TestClient) -> None:
+    # 84 + 50 * n bytes with n over the limit but a tiny real body cannot exist; a count
+    # just over the default limit with a short body is refused by size consistency.
+    data = b"\0" * 80 + struct.pack("<I", 5_000_001) + box_stl()[84:]
+    r = client.post("/v1/jobs", files={"file": ("lie.stl", data)})
+    assert r.status_code == 422
+    assert r.json()["error"]["code"] in {"too_many_triangles", "triangle_count_mismatch"}
