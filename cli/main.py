@@ -13,7 +13,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from cli import commands
+from cli import commands, submit
 
 STRATEGIES = ("auto", "faceted", "polygonal", "analytical")
 UNITS = ("mm", "m", "in")
@@ -52,6 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("migrate", help="apply the ledger's database migrations and exit")
 
+    submit.add_parser(sub)
+
     keys = sub.add_parser("keys", help="API keys of tenants (create prints the key once)")
     keys_sub = keys.add_subparsers(dest="keys_command", required=True)
     create = keys_sub.add_parser("create", help="a new key; the key is the last output line")
@@ -77,6 +79,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return commands.migrate()
     if args.command == "keys":
         return commands.keys(args)
+    if args.command == "submit":
+        return submit.run(args)
     raise AssertionError(args.command)
 
 
