@@ -257,11 +257,12 @@ class Ledger:
             session.execute(update(Job).where(Job.id == job_id).values(heartbeat_at=None))
 
     def stale_jobs(self, cutoff: datetime, *, limit: int = 100) -> builtins.list[JobView]:
-        """Running jobs whose last heartbeat is older than ``cutoff``."""
+        """Running jobs whose last heartbeat (and last re-enqueue) is older than ``cutoff``."""
         with self._session() as session:
             query = (select(Job).options(*_LOAD_ALL)
                      .where(Job.status == JobStatus.RUNNING.value,
-                            func.coalesce(Job.heartbeat_at, Job.updated_at) < cutoff)
+                            func.coalesce(Job.heartbeat_at, Job.updated_at) < cutoff,
+                            Job.updated_at < cutoff)
                      .order_by(Job.updated_at).limit(limit))
             return [_view(j) for j in session.scalars(query)]
 
