@@ -62,3 +62,26 @@ FEA_MIN_SIZE_FRACTION: float = 0.25
 FEA_MIN_SICN_ORDER2: float = 0.0
 #: Run gmsh's Netgen optimiser when the linear mesh's min SICN is below this.
 FEA_NETGEN_BELOW_SICN: float = 0.1
+
+# --- medial axis (pipeline/medial, DESIGN §3.3) ----------------------------------
+#: Shrinking ball: masbcpp's "denoise preserve" angle (degrees). A ball whose
+#: separation angle would drop below it while r > |p - q| keeps its previous size.
+MAT_DENOISE_PRESERVE_DEG: float = 20.0
+#: Shrinking ball: iteration cap per point (converges in < 20 on every test shape).
+MAT_MAX_ITERATIONS: int = 64
+#: Shrinking ball convergence: a sample less than this fraction of r inside the
+#: ball counts as on it, and a step shrinking r by less than it ends the search
+#: (masbcpp's delta_convergence, relative). Bounds the radius error at r·1e-4.
+MAT_CONVERGENCE_FRACTION: float = 1e-4
+#: Shrinking ball warm start: every k-th point is solved first from the cold radius.
+MAT_WARM_STRIDE: int = 16
+#: Warm-start radius = this × the radius of the nearest first-pass point.
+MAT_WARM_START_FACTOR: float = 1.5
+#: Samples closer than this fraction of the bbox diagonal to the ball's own point
+#: are ignored (duplicates from sharp-edge normal splitting).
+MAT_COINCIDENT_FRACTION: float = 1e-9
+#: Voronoi poles: Qhull input jitter as a fraction of the bbox diagonal (DESIGN §5).
+MAT_QHULL_JITTER_FRACTION: float = 1e-7
+#: Regularisation: medial points whose spokes make a smaller angle are removed
+#: (masbcpp uses 20–32 degrees).
+MAT_MIN_SEPARATION_DEG: float = 25.0
