@@ -224,6 +224,7 @@ def _recover_orphaned_jobs(settings) -> None:  # type: ignore[no-untyped-def]
     celery = make_celery(settings)
     for job in jobs:
         log.warning("re-enqueuing orphaned job %s", job.id)
+        runtime.ledger.clear_heartbeat(job.id)  # its worker is dead: the new one may take it
         enqueue_reconstruct(celery, job.id)
 
 
