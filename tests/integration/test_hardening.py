@@ -14,7 +14,6 @@ from pathlib import Path
 import httpx
 import pytest
 
-from jobs.webhooks import verify
 from tests.integration.conftest import TO2CAD, Stack, service_env
 from tests.integration.flows import poll
 from tests.integration.hardening import (
@@ -122,6 +121,10 @@ def test_webhooks_signed_retried_with_backoff_and_recorded(
             assert other["webhook"]["url"] == receiver.url
             client.delete(f"/v1/jobs/{other['id']}")
             receiver.wait_for(4)
+        # Imported here: importing `jobs` while collecting tests/integration would shadow
+        # the tests/unit/jobs test package (collected later under the name `jobs`).
+        from jobs.webhooks import verify
+
         times = [h["x-to2cad-timestamp"] for h, _, _ in receiver.received]
         for headers, body, _ in receiver.received:
             assert verify(WEBHOOK_SECRET, headers["x-to2cad-timestamp"], body,
