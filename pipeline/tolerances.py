@@ -85,3 +85,30 @@ MAT_QHULL_JITTER_FRACTION: float = 1e-7
 #: Regularisation: medial points whose spokes make a smaller angle are removed
 #: (masbcpp uses 20–32 degrees).
 MAT_MIN_SEPARATION_DEG: float = 25.0
+
+# --- FEA mesh sizing, load cases, stiffness check (issue 6) -----------------------
+#: Elements through the thinnest wall (DESIGN §3.7): size = wall / this.
+FEA_ELEMENTS_THROUGH_WALL: int = 2
+#: The "thinnest wall" is this percentile of the local thickness samples
+#: (a robust minimum: single rays through staircase corners are not walls).
+FEA_THIN_WALL_PERCENTILE: float = 5.0
+#: Surface samples (face centroids) for the inward-ray thickness estimate.
+FEA_THICKNESS_SAMPLES: int = 2000
+#: Tet budget: the element size is raised (and a warning given) if the
+#: wall-based size would give more tetrahedra than this (2 cores, ~1 GB).
+FEA_MAX_TETS: int = 100_000
+#: Mean volume of a gmsh tet of edge h, as a fraction of h^3 (measured ~0.09–0.12).
+FEA_TET_VOLUME_FRACTION: float = 0.1
+#: A surface normal faces a load-case direction ('top (+z facing)') if its cosine
+#: with that direction is at least this (60 degrees: staircase treads and smoothed slopes).
+LOADCASE_FACING_COS: float = 0.5
+#: The design proposal's surface is decimated to this many triangles before its
+#: tet mesh for the stiffness check (the 3x up-sampled corpus cases have 100k+).
+STIFFNESS_PROPOSAL_MAX_FACES: int = 40_000
+#: Relative residual of the iterative (AMG-preconditioned CG) elasticity solve.
+STIFFNESS_SOLVER_RTOL: float = 1e-9
+#: Problems with at most this many unknowns are solved directly (SuperLU).
+STIFFNESS_DIRECT_MAX_DOFS: int = 10_000
+#: glTF preview budget (issue 6: typically <= 5 MB) and the ghost's face cap.
+GLB_MAX_BYTES: int = 5_000_000
+GLB_GHOST_MAX_FACES: int = 60_000

@@ -1,0 +1,92 @@
+"""Tetrahedra inside a closed triangle surface (gmsh discrete volume).
+
+The always-works FEA route (DESIGN §5: 2–11 s) when a STEP cannot be meshed,
+and the mesher of the design proposal for the stiffness check. The surface
+triangles are kept as the boundary mesh (no CAD, so no exact surface types);
+the interior is grown up to ``element_size_mm``. One closed shell per body.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+
+from .errors import ExportFailed
+from .fea import FeaMesh, _arrays, _qualities, _session  # one gmsh session discipline
+from .mesh import Mesh
+from .topology import split_bodies
+
+__all__ = ["surface_tet_mesh"]
+
+_TET4 = 4
+
+
+def surface_tet_mesh(surface: Mesh, *, element_size_mm: float, reason: str = "") -> FeaMesh:
+    """Linear tet mesh of the closed, outward-wound ``surface`` (mm).
+
+    Returns a :class:`FeaMesh` whose ``msh``/``inp``/``vtu`` are empty (the caller
+    writes files with groups) and whose ``stats`` say ``source: surface``.
+
+    Raises
+    ------
+    ExportFailed
+        If gmsh cannot recover the surface or fill it.
+    """
+    bodies = split_bodies(surface)
+
+    def body(tmp: str) -> FeaMesh:
+        import gmsh
+
+        gmsh.model.add("surface")
+        for k, b in enumerate(bodies):
+            loops = [gmsh.model.geo.addSurfaceLoop([_merge_shell(gmsh, surface, shell, tmp,
+                                                                  f"b{k}s{j}")])
+                     for j, shell in enumerate((b.outer, *b.cavities))]
+            gmsh.model.geo.addVolume(loops)
+        gmsh.model.geo.synchronize()
+        surfaces = [t for _, t in gmsh.model.getEntities(2)]
+        gmsh.option.setNumber("Mesh.MeshSizeMax", element_size_mm)
+        gmsh.option.setNumber("Mesh.Algorithm3D", 1)
+        gmsh.option.setNumber("Mesh.Optimize", 1)
+        gmsh.option.setNumber("General.NumThreads", 1)
+        vols = [t for _, t in gmsh.model.getEntities(3)]
+        gmsh.model.addPhysicalGroup(3, vols, name="solid")
+        gmsh.model.addPhysicalGroup(2, surfaces, name="skin")
+        try:
+            gmsh.model.mesh.generate(3)
+        except Exception as exc:
+            raise ExportFailed(f"gmsh could not fill the surface with tetrahedra: {exc}") from None
+        sicn = _qualities(gmsh, _TET4)
+        if sicn.size == 0:
+            raise ExportFailed("gmsh produced no tetrahedra inside the surface.")
+        nodes, tets, skin = _arrays(gmsh, _TET4)
+        stats: dict[str, Any] = {
+            "source": "surface", "element_size_mm": element_size_mm, "order": 1,
+            "n_tets": int(len(tets)), "n_nodes": int(len(nodes)), "min_sicn": float(sicn.min()),
+            "mean_sicn": float(sicn.mean()), "n_inverted": int((sicn <= 0).sum()),
+            "sicn_histogram": sicn_histogram(sicn),
+            "warnings": [reason] if reason else []}
+        return FeaMesh(nodes, tets, skin, b"", b"", b"", stats)
+
+    return _session(body)
+
+
+def _merge_shell(gmsh: Any, surface: Mesh, faces: np.ndarray, tmp: str, name: str) -> int:
+    """Merge one closed shell as an STL; returns its discrete surface tag."""
+    before = {t for _, t in gmsh.model.getEntities(2)}
+    path = os.path.join(tmp, f"{name}.stl")
+    Mesh(surface.vertices, surface.faces[faces]).to_trimesh().export(path, file_type="stl")
+    gmsh.merge(path)
+    new = [t for _, t in gmsh.model.getEntities(2) if t not in before]
+    if len(new) != 1:
+        raise ExportFailed(f"gmsh read {len(new)} surfaces from one shell.")
+    return new[0]
+
+
+def sicn_histogram(sicn: np.ndarray, bins: int = 10) -> dict[str, list]:
+    """Counts of element SICN quality in ``bins`` equal bins up to 1 (from min(0, min SICN))."""
+    lo = min(0.0, float(sicn.min())) if sicn.size else 0.0
+    counts, edges = np.histogram(sicn, bins=bins, range=(lo, 1.0))
+    return {"edges": [round(float(e), 4) for e in edges], "counts": counts.tolist()}
