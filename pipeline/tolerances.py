@@ -112,3 +112,35 @@ STIFFNESS_DIRECT_MAX_DOFS: int = 10_000
 #: glTF preview budget (issue 6: typically <= 5 MB) and the ghost's face cap.
 GLB_MAX_BYTES: int = 5_000_000
 GLB_GHOST_MAX_FACES: int = 60_000
+#: Medial mesh: a medial face whose longest edge exceeds this × its input face's
+#: longest edge spans two sheets and is dropped.
+MEDIAL_MAX_EDGE_FACTOR: float = 4.0
+#: Medial mesh: faces with area below this × (input edge)^2 are degenerate.
+MEDIAL_MIN_FACE_AREA_FRACTION: float = 1e-4
+#: Medial mesh: points closer than this × the median input edge are merged.
+MEDIAL_MERGE_EDGE_FRACTION: float = 0.5
+#: Medial mesh: uniform Laplacian smoothing steps of the centres.
+MEDIAL_SMOOTH_ITERATIONS: int = 1
+#: Regularisation: balls with r below this × the median input edge are removed.
+MAT_MIN_RADIUS_EDGE_FRACTION: float = 0.25
+#: Classification: samples within r + this × median edge of a centre are contacts.
+CLASSIFY_CONTACT_EDGE_FRACTION: float = 0.3
+#: Classification: contacts closer than this × median edge are one contact group.
+CLASSIFY_LINK_EDGE_FRACTION: float = 2.5
+#: Classification: a single group whose mean contact direction is shorter than
+#: this (contacts all around the ball, a ring) marks a curve (tube) point.
+CLASSIFY_RING_MEAN_LENGTH: float = 0.35
+
+# --- MAT input (pipeline/remesh.py) ---------------------------------------------------
+#: Remeshing: at least this many target edges fit along the bbox diagonal.
+MAT_MAX_EDGES_PER_DIAG: float = 100.0
+#: Remeshing: vertex budget of the MAT input (sets a lower bound on the edge).
+MAT_MAX_VERTICES: int = 60_000
+#: Edges with a dihedral angle above this (degrees) are sharp: kept by the
+#: remesher, and vertex normals are not averaged across them.
+MAT_SHARP_EDGE_DEG: float = 45.0
+#: Taubin smoothing of a voxel staircase: steps per (voxel / target edge)^2.
+TAUBIN_STEPS_PER_VOXEL: float = 8.0
+#: Taubin smoothing step bounds.
+TAUBIN_MIN_STEPS: int = 2
+TAUBIN_MAX_STEPS: int = 30

@@ -121,9 +121,15 @@ def shrinking_ball(
                         coincident2)
     radii[first], feature[first] = r1, q1
     restarts = 0
+    ok = q1 >= 0
+    if stride > 1 and not ok.any():
+        stride = 1  # nothing to warm-start from: solve everything cold
+        first = np.arange(n)
+        r1, q1, _ = _shrink(tree, pts, first, inward, np.full(n, r_cold), r_cold, sin_half,
+                            coincident2)
+        radii, feature = r1, q1
     if stride > 1:
         rest = np.setdiff1d(np.arange(n), first)
-        ok = q1 >= 0
         seed_tree = build_tree(pts[first[ok]])
         seed_r = r1[ok][_nearest_seed(seed_tree, pts[rest])]
         start = np.minimum(r_cold, MAT_WARM_START_FACTOR * seed_r)
