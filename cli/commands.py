@@ -35,6 +35,7 @@ def reconstruct(args: argparse.Namespace) -> int:
             "strategy": args.strategy, "units": args.units,
             "thickness_scale": args.thickness_scale, "target_faces": args.target_faces,
             "fea_order": args.fea_order, "fea_element_size_mm": args.fea_element_size_mm,
+            "mat_method": args.mat_method,
         })
         inputs = _read_inputs(args)
     except InvalidParams as exc:
@@ -56,6 +57,46 @@ def reconstruct(args: argparse.Namespace) -> int:
         return EXIT_FAILURE
     try:
         written = _write_outputs(args.out, output.artifacts)
+    except OSError as exc:
+        _error(f"cannot write outputs to {args.out}: {exc}")
+        return EXIT_FAILURE
+    for path in written:
+        print(path)
+    return EXIT_OK
+
+
+def medial(args: argparse.Namespace) -> int:
+    """``to2cad medial``: writes OUT/skeleton.ply and OUT/medial.json."""
+    import json
+
+    from jobs.params import InvalidParams, validate_params
+    from pipeline.errors import InvalidInput, PipelineError
+    from pipeline.medial.run_medial_only import medial_only
+
+    try:
+        job_params = validate_params({"units": args.units, "mat_method": args.mat_method})
+        data = args.input.read_bytes()
+    except InvalidParams as exc:
+        _error(f"invalid_params: {exc.message} {exc.details[0]['msg'] if exc.details else ''}")
+        return EXIT_INVALID_INPUT
+    except OSError as exc:
+        _error(f"cannot read input: {exc.strerror or exc}: {exc.filename}")
+        return EXIT_INVALID_INPUT
+    try:
+        result = medial_only(data, args.input.name, job_params.pipeline_kwargs())
+    except InvalidInput as exc:
+        _error(f"{exc.code}: {exc.message}")
+        return EXIT_INVALID_INPUT
+    except PipelineError as exc:
+        _error(f"{exc.code}: {exc.message}")
+        return EXIT_FAILURE
+    except KeyboardInterrupt:
+        _error("interrupted")
+        return EXIT_FAILURE
+    summary = json.dumps(result.summary, indent=2, allow_nan=False).encode() + b"\n"
+    try:
+        written = _write_outputs(args.out, {"skeleton.ply": result.skeleton_ply,
+                                            "medial.json": summary})
     except OSError as exc:
         _error(f"cannot write outputs to {args.out}: {exc}")
         return EXIT_FAILURE

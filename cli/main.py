@@ -2,8 +2,9 @@
 
 ``reconstruct`` runs the pipeline in-process (no server, no broker); ``serve``
 runs the API plus one embedded worker subprocess on the same broker; ``api``
-and ``worker`` are the two halves of the distributed deployment. Exit codes of
-``reconstruct``: 0 success, 2 invalid input (one line on stderr), 1 other failures.
+and ``worker`` are the two halves of the distributed deployment; ``medial`` runs
+ingest → prepare → medial axis only. Exit codes of ``reconstruct`` and ``medial``:
+0 success, 2 invalid input (one line on stderr), 1 other failures.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from cli import commands, submit
 
 STRATEGIES = ("auto", "faceted", "polygonal", "analytical")
 UNITS = ("mm", "m", "in")
+MAT_METHODS = ("shrinking_ball", "voronoi_poles")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -36,7 +38,14 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--target-faces", type=int, default=3000)
     rec.add_argument("--fea-order", type=int, choices=(1, 2), default=1)
     rec.add_argument("--fea-element-size-mm", type=float, default=None)
+    rec.add_argument("--mat-method", choices=MAT_METHODS, default="shrinking_ball")
     rec.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+
+    med = sub.add_parser("medial", help="ingest → prepare → medial axis only (skeleton.ply)")
+    med.add_argument("input", type=Path, help="the STL (TO result)")
+    med.add_argument("--out", "-o", type=Path, required=True, help="output directory")
+    med.add_argument("--units", choices=UNITS, default="mm", help="units of the input")
+    med.add_argument("--mat-method", choices=MAT_METHODS, default="shrinking_ball")
 
     for name, text in (("serve", "API + web page + one embedded worker"),
                        ("api", "the API alone (distributed mode)")):
@@ -69,6 +78,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "reconstruct":
         return commands.reconstruct(args)
+    if args.command == "medial":
+        return commands.medial(args)
     if args.command == "serve":
         return commands.serve(args.host, args.port)
     if args.command == "api":

@@ -28,6 +28,11 @@ class UnitName(StrEnum):
     IN = "in"
 
 
+class MatMethodName(StrEnum):
+    SHRINKING_BALL = "shrinking_ball"
+    VORONOI_POLES = "voronoi_poles"
+
+
 class JobParams(BaseModel):
     """Options of one reconstruction; defaults equal the pipeline's defaults."""
 
@@ -42,6 +47,7 @@ class JobParams(BaseModel):
     fea_element_size_mm: float | None = Field(
         default=None, gt=0.0, le=10_000.0, allow_inf_nan=False
     )
+    mat_method: MatMethodName = MatMethodName.SHRINKING_BALL
 
     def pipeline_kwargs(self) -> dict[str, Any]:
         """Keyword arguments for ``pipeline.params.ReconstructParams``."""

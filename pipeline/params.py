@@ -9,7 +9,7 @@ from typing import Any
 
 from .errors import InvalidInput
 
-__all__ = ["Strategy", "Units", "ReconstructParams", "UNIT_TO_MM"]
+__all__ = ["Strategy", "Units", "MatMethod", "ReconstructParams", "UNIT_TO_MM"]
 
 
 class Strategy(StrEnum):
@@ -27,6 +27,13 @@ class Units(StrEnum):
     MM = "mm"
     M = "m"
     IN = "in"
+
+
+class MatMethod(StrEnum):
+    """How the medial axis transform's balls are computed (DESIGN §3.3)."""
+
+    SHRINKING_BALL = "shrinking_ball"
+    VORONOI_POLES = "voronoi_poles"
 
 
 #: Scale factor from each input unit to millimetres.
@@ -52,6 +59,8 @@ class ReconstructParams:
         1 (linear tets) or 2 (quadratic, with fallback to linear if any inverts).
     fea_element_size_mm : float or None
         Target tet size in mm; None chooses it from the part's bbox diagonal.
+    mat_method : MatMethod
+        Medial axis by the compiled shrinking ball (default) or by Voronoi poles.
     """
 
     strategy: Strategy = Strategy.AUTO
@@ -61,6 +70,7 @@ class ReconstructParams:
     min_island_volume_fraction: float = 0.005
     fea_order: int = 1
     fea_element_size_mm: float | None = None
+    mat_method: MatMethod = MatMethod.SHRINKING_BALL
 
     def __post_init__(self) -> None:
         try:
@@ -82,6 +92,10 @@ class ReconstructParams:
             raise _bad("min_island_volume_fraction must be in [0, 1)")
         if isinstance(self.fea_order, bool) or self.fea_order not in (1, 2):
             raise _bad("fea_order must be 1 or 2")
+        try:
+            object.__setattr__(self, "mat_method", MatMethod(self.mat_method))
+        except ValueError:
+            raise _bad(f"mat_method must be one of {[m.value for m in MatMethod]}") from None
         size = self.fea_element_size_mm
         if size is not None and (not _is_real(size) or size <= 0):
             raise _bad("fea_element_size_mm must be a positive number or null")
@@ -91,6 +105,7 @@ class ReconstructParams:
         d = asdict(self)
         d["strategy"] = self.strategy.value
         d["units"] = self.units.value
+        d["mat_method"] = self.mat_method.value
         return d
 
 

@@ -16,6 +16,7 @@ from typing import Any
 from .errors import ExportFailed, NotYetSupported, PipelineError, ReconstructionFailed
 from .export import export
 from .ingest import ingest
+from .medial.stage import MEDIAL_NPZ, SKELETON_PLY, run_medial
 from .params import ReconstructParams
 from .prepare import prepare
 from .progress import ProgressAbort, guard, reraise_if_host
@@ -24,11 +25,13 @@ from .verify import build_report, report_json
 
 __all__ = ["STAGES", "JobInputs", "PipelineOutput", "run_pipeline", "ARTIFACT_NAMES"]
 
-STAGES = ("ingest", "prepare", "reconstruct", "export", "verify")
-ARTIFACT_NAMES = ("model.step", "preview.glb", "mesh.msh", "mesh.inp", "mesh.vtu", "report.json")
+STAGES = ("ingest", "prepare", "medial", "reconstruct", "export", "verify")
+ARTIFACT_NAMES = ("model.step", "preview.glb", "mesh.msh", "mesh.inp", "mesh.vtu", "report.json",
+                  SKELETON_PLY, MEDIAL_NPZ)
 
 # Share of the overall progress each stage covers (sums to 1), measured on corpus cases.
-_WEIGHTS = {"ingest": 0.03, "prepare": 0.07, "reconstruct": 0.55, "export": 0.3, "verify": 0.05}
+_WEIGHTS = {"ingest": 0.03, "prepare": 0.06, "medial": 0.06, "reconstruct": 0.5, "export": 0.3,
+            "verify": 0.05}
 
 
 @dataclass(frozen=True)
@@ -56,7 +59,7 @@ def run_pipeline(
     *,
     on_progress: Callable[[str, float], None] | None = None,
 ) -> PipelineOutput:
-    """Run ingest → prepare → reconstruct → export → verify.
+    """Run ingest → prepare → medial → reconstruct → export → verify.
 
     ``on_progress(stage, overall_fraction)`` is called at each stage start and
     at sub-steps (``stage`` is then ``"<stage>: <sub-step>"``); whatever it
@@ -82,6 +85,9 @@ def _run(inputs: JobInputs, params: ReconstructParams, tracker: _Tracker) -> Pip
         ingested = ingest(inputs.model, inputs.model_filename, params)
     with tracker.stage("prepare", ReconstructionFailed):
         prepared = prepare(ingested.mesh, params.target_faces, on_step=tracker.sub("prepare"))
+    with tracker.stage("medial", ReconstructionFailed):
+        medial = run_medial(prepared.reference, params.mat_method,
+                            on_step=tracker.sub("medial"))
     with tracker.stage("reconstruct", ReconstructionFailed):
         recon = reconstruct(prepared.mesh, prepared.bodies, prepared.reference, params,
                             on_step=tracker.sub("reconstruct"))
@@ -89,14 +95,15 @@ def _run(inputs: JobInputs, params: ReconstructParams, tracker: _Tracker) -> Pip
         exported = export(recon.step, recon.surface, ingested.mesh,
                           ghost_mesh=ingested.raw_mesh, fea_order=params.fea_order,
                           fea_element_size_mm=params.fea_element_size_mm,
-                          on_step=tracker.sub("export"))
+                          skeleton=medial.axis, on_step=tracker.sub("export"))
     with tracker.stage("verify", ExportFailed):
         # The verify stage's own time is measured up to here; report.json carries it.
         tracker.stages["verify"] = {"seconds": 0.0}
         t0 = time.perf_counter()
-        report = build_report(params, ingested, prepared, recon, exported, tracker.stages)
+        report = build_report(params, ingested, prepared, recon, exported, tracker.stages,
+                              medial=medial.report)
         report["stages"]["verify"]["seconds"] = time.perf_counter() - t0
-        artifacts = {"model.step": recon.step, **exported.artifacts,
+        artifacts = {"model.step": recon.step, **exported.artifacts, **medial.artifacts,
                      "report.json": report_json(report)}
     tracker.progress("done", 1.0)
     return PipelineOutput(artifacts=MappingProxyType(artifacts), report=MappingProxyType(report))

@@ -144,3 +144,5 @@ TAUBIN_STEPS_PER_VOXEL: float = 8.0
 #: Taubin smoothing step bounds.
 TAUBIN_MIN_STEPS: int = 2
 TAUBIN_MAX_STEPS: int = 30
+#: preview.glb: at most this many medial faces in the ``skeleton`` node.
+SKELETON_GLB_MAX_FACES: int = 20_000

@@ -33,8 +33,11 @@ def build_report(
     recon: Reconstruction,
     exported: ExportResult,
     stages: dict[str, dict[str, float]],
+    *,
+    medial: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """The report dict (JSON-ready) of one pipeline run."""
+    """The report dict (JSON-ready) of one pipeline run (``medial``: the medial stage's
+    report, see :func:`pipeline.medial.stage.run_medial`)."""
     input_volume = abs(prepared.reference.volume_mm3)
     volume = recon.check.volume_mm3
     warnings = [
@@ -42,6 +45,7 @@ def build_report(
         *prepared.report.get("warnings", []),
         *recon.report.get("warnings", []),
         *exported.report.get("fea", {}).get("warnings", []),
+        *(medial or {}).get("warnings", []),
     ]
     bbox = ingested.mesh.bbox
     report = {
@@ -64,6 +68,7 @@ def build_report(
         "attempts": recon.report.get("attempts", []),
         "gates": recon.report.get("gates", []),
         "fea": exported.report.get("fea", {}),
+        "medial": medial if medial is not None else {},
         "params": params.to_dict(),
         "stage_reports": {
             "ingest": _without(ingested.report, "warnings"),

@@ -5,4 +5,4 @@ import numba as _numba
 
 # The TBB in this environment is too old for numba (it warns on every first
 # parallel call); OpenMP and the workqueue layer are equally fast here.
-_numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
+_numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]  # type: ignore[attr-defined]

@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from enum import StrEnum
 from typing import Any
 
 import numpy as np
 
 from ..errors import InvalidInput
 from ..mesh import Mesh
+from ..params import MatMethod
 from ..progress import ProgressFn, guard
 from ..tolerances import (
     CLASSIFY_CONTACT_EDGE_FRACTION,
@@ -35,13 +35,6 @@ from .shrinking_ball import BallResult, shrinking_ball
 from .voronoi_poles import voronoi_poles
 
 __all__ = ["MatMethod", "MedialResult", "medial_axis", "compute_balls", "median_edge_mm"]
-
-
-class MatMethod(StrEnum):
-    """How the medial balls are computed."""
-
-    SHRINKING_BALL = "shrinking_ball"
-    VORONOI_POLES = "voronoi_poles"
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,8 @@ import pytest
 from cli.main import build_parser, main
 from tests.integration.samples import bad_inputs, box_stl
 
-EXPECTED = {"model.step", "preview.glb", "mesh.msh", "mesh.inp", "mesh.vtu", "report.json"}
+EXPECTED = {"model.step", "preview.glb", "mesh.msh", "mesh.inp", "mesh.vtu", "report.json",
+            "skeleton.ply", "medial.npz"}
 
 
 def test_parser_defaults() -> None:
