@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ExportFailed
+from .fea_formats import sicn_histogram
 from .progress import reraise_if_host
 from .tolerances import FEA_MIN_SICN_ORDER2, FEA_MIN_SIZE_FRACTION, FEA_NETGEN_BELOW_SICN
 
@@ -144,7 +145,7 @@ def fea_mesh(
             raise ExportFailed("gmsh produced no tetrahedra.")
         stats.update(order=2 if tet_type == _TET10 else 1, n_tets=int(sicn.size),
                      min_sicn=float(sicn.min()), mean_sicn=float(sicn.mean()),
-                     n_inverted=int((sicn <= 0).sum()))
+                     n_inverted=int((sicn <= 0).sum()), sicn_histogram=sicn_histogram(sicn))
         _call(on_step, "write FEA files", 0.9)
         gmsh.option.setNumber("Mesh.MshFileVersion", 4.1)
         msh_path = os.path.join(tmp, "mesh.msh")

@@ -10,7 +10,7 @@ case's support and load regions), so the writers do not care where they came fro
 - ``mesh.msh``: MSH 4.1 (gmsh, discrete entities), physical groups ``solid``
   (3D) and one 2D group per face group (a triangle is listed once per group).
 - ``mesh.inp``: Abaqus/CalculiX deck written here: ``*NODE``, ``*ELEMENT``
-  (C3D4/C3D10, ELSET=solid), per group ``*NSET`` and an element-based
+  (C3D4/C3D10), ``*ELSET, ELSET=solid``, per group ``*NSET`` and an element-based
   ``*SURFACE`` (TYPE=ELEMENT) built from one ``*ELSET`` per tet face number.
 - ``mesh.bdf``: Nastran bulk data (meshio): GRID + CTETRA.
 - ``mesh.vtu``: VTK XML (meshio), with point data ``skin`` (0/1).
@@ -29,7 +29,8 @@ import numpy as np
 from .loadcase import Region
 from .stiffness import boundary_faces
 
-__all__ = ["fea_files", "face_groups_in_regions", "skin_triangles", "GMSH_TO_VTK_TET10"]
+__all__ = ["fea_files", "face_groups_in_regions", "skin_triangles", "sicn_histogram",
+           "GMSH_TO_VTK_TET10"]
 
 #: gmsh's tet10 edge-node order (…, 3-2, 3-1) → VTK/Abaqus/meshio (…, 1-3, 2-3).
 GMSH_TO_VTK_TET10 = np.array([0, 1, 2, 3, 4, 5, 6, 7, 9, 8])
@@ -71,7 +72,7 @@ def fea_files(nodes: np.ndarray, tets: np.ndarray,
     with tempfile.TemporaryDirectory(prefix="to2cad_fea_") as tmp:
         files = {"mesh.msh": _msh(nodes, tets, groups),
                  "mesh.inp": _inp(nodes, vtk_tets, groups),
-                 "mesh.bdf": _meshio_bytes(nodes, vtk_tets, tmp, "mesh.bdf", "nastran"),
+                 "mesh.bdf": _bdf(nodes, vtk_tets),
                  "mesh.vtu": _vtu(nodes, vtk_tets, groups["skin"], tmp)}
     counts = {name: {"n_triangles": int(len(tri)), "n_nodes": int(len(np.unique(tri)))}
               for name, tri in groups.items()}
@@ -120,9 +121,10 @@ def _inp(nodes: np.ndarray, tets: np.ndarray, groups: dict[str, np.ndarray]) -> 
     np.savetxt(out, np.column_stack([np.arange(1, len(nodes) + 1), nodes]),
                fmt=["%d", "%.9g", "%.9g", "%.9g"], delimiter=", ")
     kind = "C3D10" if tets.shape[1] == 10 else "C3D4"
-    out.write(f"*ELEMENT, TYPE={kind}, ELSET=solid\n")
+    out.write(f"*ELEMENT, TYPE={kind}\n")
     np.savetxt(out, np.column_stack([np.arange(1, len(tets) + 1), tets + 1]), fmt="%d",
                delimiter=", ")
+    out.write(f"*ELSET, ELSET=solid, GENERATE\n1, {len(tets)}, 1\n")
     _id_list(out, "*NSET, NSET=solid", np.arange(1, len(nodes) + 1))
     face_index = _face_index(tets)
     for name, tri in groups.items():
@@ -170,13 +172,23 @@ def _pack(keys: np.ndarray) -> np.ndarray:
     return (k[:, 0] << 42) | (k[:, 1] << 21) | k[:, 2]
 
 
-def _meshio_bytes(nodes: np.ndarray, tets: np.ndarray, tmp: str, name: str, fmt: str) -> bytes:
-    import meshio
+def _bdf(nodes: np.ndarray, tets: np.ndarray) -> bytes:
+    """Nastran bulk data: large-field GRID* (16-character reals) and small-field CTETRA.
 
-    path = os.path.join(tmp, name)
-    meshio.write(path, meshio.Mesh(nodes, [(_cell_type(tets), tets)]), file_format=fmt)
-    with open(path, "rb") as fh:
-        return fh.read()
+    meshio's writer asserts on some reals in 8-character fields, hence written here.
+    CTETRA's 10-node order (G5..G10 on edges 1-2, 2-3, 3-1, 1-4, 2-4, 3-4) is VTK's.
+    """
+    out = io.StringIO()
+    out.write("$ to2cad FEA mesh; units mm, N, MPa\nBEGIN BULK\n")
+    for k, (x, y, z) in enumerate(nodes, start=1):
+        out.write(f"GRID*   {k:<16d}{0:<16d}{x:<16.9E}{y:<16.9E}\n*       {z:<16.9E}\n")
+    for k, t in enumerate(tets + 1, start=1):
+        ids = "".join(f"{v:<8d}" for v in t[:6])
+        out.write(f"CTETRA  {k:<8d}{1:<8d}{ids}\n")
+        if len(t) == 10:
+            out.write("+       " + "".join(f"{v:<8d}" for v in t[6:]) + "\n")
+    out.write("PSOLID  1       1\nENDDATA\n")
+    return out.getvalue().encode("ascii")
 
 
 def _vtu(nodes: np.ndarray, tets: np.ndarray, skin: np.ndarray, tmp: str) -> bytes:
@@ -189,3 +201,10 @@ def _vtu(nodes: np.ndarray, tets: np.ndarray, skin: np.ndarray, tmp: str) -> byt
         path, file_format="vtu")
     with open(path, "rb") as fh:
         return fh.read()
+
+
+def sicn_histogram(sicn: np.ndarray, bins: int = 10) -> dict[str, list]:
+    """Counts of element SICN quality in ``bins`` equal bins up to 1 (from min(0, min SICN))."""
+    lo = min(0.0, float(sicn.min())) if sicn.size else 0.0
+    counts, edges = np.histogram(sicn, bins=bins, range=(lo, 1.0))
+    return {"edges": [round(float(e), 4) for e in edges], "counts": counts.tolist()}

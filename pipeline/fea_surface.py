@@ -15,6 +15,7 @@ import numpy as np
 
 from .errors import ExportFailed
 from .fea import FeaMesh, _arrays, _qualities, _session  # one gmsh session discipline
+from .fea_formats import sicn_histogram
 from .mesh import Mesh
 from .topology import split_bodies
 
@@ -83,10 +84,3 @@ def _merge_shell(gmsh: Any, surface: Mesh, faces: np.ndarray, tmp: str, name: st
     if len(new) != 1:
         raise ExportFailed(f"gmsh read {len(new)} surfaces from one shell.")
     return new[0]
-
-
-def sicn_histogram(sicn: np.ndarray, bins: int = 10) -> dict[str, list]:
-    """Counts of element SICN quality in ``bins`` equal bins up to 1 (from min(0, min SICN))."""
-    lo = min(0.0, float(sicn.min())) if sicn.size else 0.0
-    counts, edges = np.histogram(sicn, bins=bins, range=(lo, 1.0))
-    return {"edges": [round(float(e), 4) for e in edges], "counts": counts.tolist()}

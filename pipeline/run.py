@@ -15,23 +15,25 @@ from typing import Any
 
 from .errors import ExportFailed, NotYetSupported, PipelineError, ReconstructionFailed
 from .export import export
+from .fea_check import fea_sizing, verify_extras
+from .glb_check import preview_ghost
 from .ingest import ingest
-from .medial.stage import MEDIAL_NPZ, SKELETON_PLY, run_medial
+from .loadcase import LoadCase, parse_load_case
 from .params import ReconstructParams
 from .prepare import prepare
 from .progress import ProgressAbort, guard, reraise_if_host
 from .reconstruct import check_supported, reconstruct
+from .report_html import render_report_html
 from .verify import build_report, report_json
 
 __all__ = ["STAGES", "JobInputs", "PipelineOutput", "run_pipeline", "ARTIFACT_NAMES"]
 
-STAGES = ("ingest", "prepare", "medial", "reconstruct", "export", "verify")
-ARTIFACT_NAMES = ("model.step", "preview.glb", "mesh.msh", "mesh.inp", "mesh.vtu", "report.json",
-                  SKELETON_PLY, MEDIAL_NPZ)
+STAGES = ("ingest", "prepare", "reconstruct", "export", "verify")
+ARTIFACT_NAMES = ("model.step", "preview.glb", "mesh.msh", "mesh.inp", "mesh.bdf", "mesh.vtu",
+                  "report.json", "report.html")
 
 # Share of the overall progress each stage covers (sums to 1), measured on corpus cases.
-_WEIGHTS = {"ingest": 0.03, "prepare": 0.06, "medial": 0.06, "reconstruct": 0.5, "export": 0.3,
-            "verify": 0.05}
+_WEIGHTS = {"ingest": 0.03, "prepare": 0.07, "reconstruct": 0.55, "export": 0.3, "verify": 0.05}
 
 
 @dataclass(frozen=True)
@@ -59,7 +61,7 @@ def run_pipeline(
     *,
     on_progress: Callable[[str, float], None] | None = None,
 ) -> PipelineOutput:
-    """Run ingest → prepare → medial → reconstruct → export → verify.
+    """Run ingest → prepare → reconstruct → export → verify.
 
     ``on_progress(stage, overall_fraction)`` is called at each stage start and
     at sub-steps (``stage`` is then ``"<stage>: <sub-step>"``); whatever it
@@ -73,45 +75,52 @@ def run_pipeline(
         No strategy passed the gates, or writing an output failed.
     """
     _refuse_later_options(inputs, params)
+    load_case = None if inputs.load_case is None else parse_load_case(
+        inputs.load_case, model_filename=inputs.model_filename)
     tracker = _Tracker(guard(on_progress))
     try:
-        return _run(inputs, params, tracker)
+        return _run(inputs, params, load_case, tracker)
     except ProgressAbort as abort:
         raise abort.original from None
 
 
-def _run(inputs: JobInputs, params: ReconstructParams, tracker: _Tracker) -> PipelineOutput:
+def _run(inputs: JobInputs, params: ReconstructParams, load_case: LoadCase | None,
+         tracker: _Tracker) -> PipelineOutput:
     with tracker.stage("ingest", ReconstructionFailed):
         ingested = ingest(inputs.model, inputs.model_filename, params)
     with tracker.stage("prepare", ReconstructionFailed):
         prepared = prepare(ingested.mesh, params.target_faces, on_step=tracker.sub("prepare"))
-    with tracker.stage("medial", ReconstructionFailed):
-        medial = run_medial(prepared.reference, params.mat_method,
-                            on_step=tracker.sub("medial"))
     with tracker.stage("reconstruct", ReconstructionFailed):
         recon = reconstruct(prepared.mesh, prepared.bodies, prepared.reference, params,
                             on_step=tracker.sub("reconstruct"))
     with tracker.stage("export", ExportFailed):
+        sizing = fea_sizing(prepared.mesh, params.fea_element_size_mm)
         exported = export(recon.step, recon.surface, ingested.mesh,
-                          ghost_mesh=ingested.raw_mesh, fea_order=params.fea_order,
-                          fea_element_size_mm=params.fea_element_size_mm,
-                          skeleton=medial.axis, on_step=tracker.sub("export"))
+                          ghost_mesh=preview_ghost(ingested.raw_mesh),
+                          fea_order=params.fea_order,
+                          fea_element_size_mm=sizing["sizing"]["element_size_mm"],
+                          on_step=tracker.sub("export"))
     with tracker.stage("verify", ExportFailed):
         # The verify stage's own time is measured up to here; report.json carries it.
         tracker.stages["verify"] = {"seconds": 0.0}
         t0 = time.perf_counter()
+        extras = verify_extras(ingested.mesh, exported.fea, exported.artifacts["preview.glb"],
+                               load_case, sizing, on_step=tracker.sub("verify"))
         report = build_report(params, ingested, prepared, recon, exported, tracker.stages,
-                              medial=medial.report)
+                              extra=extras.report, extra_warnings=extras.warnings)
         report["stages"]["verify"]["seconds"] = time.perf_counter() - t0
-        artifacts = {"model.step": recon.step, **exported.artifacts, **medial.artifacts,
-                     "report.json": report_json(report)}
+        page = render_report_html(report, input_mesh=ingested.mesh, reconstruction=recon.surface,
+                                  energy_skin=extras.energy_skin)
+        artifacts = {"model.step": recon.step, **exported.artifacts,
+                     **extras.artifacts,
+                     "report.json": report_json(report), "report.html": page}
     tracker.progress("done", 1.0)
     return PipelineOutput(artifacts=MappingProxyType(artifacts), report=MappingProxyType(report))
 
 
 def _refuse_later_options(inputs: JobInputs, params: ReconstructParams) -> None:
     check_supported(params)
-    for name in ("design_space", "non_design", "load_case"):
+    for name in ("design_space", "non_design"):
         if getattr(inputs, name) is not None:
             raise NotYetSupported(f"The '{name}' input is not yet supported.",
                                   code="not_yet_supported")

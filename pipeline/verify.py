@@ -34,10 +34,10 @@ def build_report(
     exported: ExportResult,
     stages: dict[str, dict[str, float]],
     *,
-    medial: dict[str, Any] | None = None,
+    extra: dict[str, Any] | None = None,
+    extra_warnings: list[str] | None = None,
 ) -> dict[str, Any]:
-    """The report dict (JSON-ready) of one pipeline run (``medial``: the medial stage's
-    report, see :func:`pipeline.medial.stage.run_medial`)."""
+    """The report dict (JSON-ready) of one pipeline run."""
     input_volume = abs(prepared.reference.volume_mm3)
     volume = recon.check.volume_mm3
     warnings = [
@@ -45,7 +45,7 @@ def build_report(
         *prepared.report.get("warnings", []),
         *recon.report.get("warnings", []),
         *exported.report.get("fea", {}).get("warnings", []),
-        *(medial or {}).get("warnings", []),
+        *(extra_warnings or []),
     ]
     bbox = ingested.mesh.bbox
     report = {
@@ -68,7 +68,6 @@ def build_report(
         "attempts": recon.report.get("attempts", []),
         "gates": recon.report.get("gates", []),
         "fea": exported.report.get("fea", {}),
-        "medial": medial if medial is not None else {},
         "params": params.to_dict(),
         "stage_reports": {
             "ingest": _without(ingested.report, "warnings"),
@@ -78,6 +77,7 @@ def build_report(
         "stages": stages,
         "warnings": warnings,
         "versions": versions(),
+        **(extra or {}),
     }
     return _jsonable(report)
 
@@ -92,7 +92,8 @@ def versions() -> dict[str, str]:
     out: dict[str, str] = {}
     for label, dist in (("to2cad", "to2cad"), ("numpy", "numpy"), ("scipy", "scipy"),
                         ("trimesh", "trimesh"), ("pymeshlab", "pymeshlab"),
-                        ("OCP", "cadquery-ocp"), ("gmsh", "gmsh"), ("meshio", "meshio")):
+                        ("OCP", "cadquery-ocp"), ("gmsh", "gmsh"), ("meshio", "meshio"),
+                        ("scikit-fem", "scikit-fem"), ("pyamg", "pyamg")):
         try:
             out[label] = metadata.version(dist)
         except metadata.PackageNotFoundError:

@@ -134,7 +134,6 @@ def test_progress_exception_propagates_unchanged(box_stl):
     (dict(thickness_scale=1.25), {}),
     ({}, dict(design_space=b"x")),
     ({}, dict(non_design=b"x")),
-    ({}, dict(load_case=b"{}")),
 ])
 def test_not_yet_supported_before_any_work(params, inputs):
     calls = []
