@@ -13,15 +13,17 @@ import numpy as np
 
 from .errors import ExportFailed
 from .fea import FeaMesh, fea_mesh
+from .medial.axis import MedialAxis
 from .mesh import Mesh
 from .progress import ProgressFn, guard, reraise_if_host
-from .tolerances import FEA_ELEMENT_SIZE_FRACTION
+from .tolerances import FEA_ELEMENT_SIZE_FRACTION, SKELETON_GLB_MAX_FACES
 
 __all__ = ["ExportResult", "export", "preview_glb", "default_element_size_mm",
-           "RECONSTRUCTION_NODE", "GHOST_NODE"]
+           "RECONSTRUCTION_NODE", "GHOST_NODE", "SKELETON_NODE"]
 
 RECONSTRUCTION_NODE = "reconstruction"
 GHOST_NODE = "input_ghost"
+SKELETON_NODE = "skeleton"
 
 
 @dataclass(frozen=True)
@@ -41,6 +43,7 @@ def export(
     ghost_mesh: Mesh | None = None,
     fea_order: int = 1,
     fea_element_size_mm: float | None = None,
+    skeleton: MedialAxis | None = None,
     on_step: ProgressFn | None = None,
 ) -> ExportResult:
     """GLB preview and FEA mesh (msh/inp/vtu) from the accepted reconstruction.
@@ -53,10 +56,12 @@ def export(
     ghost_mesh : shown as the translucent ghost (default ``input_mesh``); the
         pipeline passes the mesh before island removal so dropped islands stay visible.
     fea_element_size_mm : tet size; None → a fraction of the bbox diagonal.
+    skeleton : the medial axis, shown as the node ``skeleton`` coloured by 2r.
     """
     progress = guard(on_step)
     progress("preview", 0.0)
-    glb = preview_glb(reconstruction, input_mesh if ghost_mesh is None else ghost_mesh)
+    glb = preview_glb(reconstruction, input_mesh if ghost_mesh is None else ghost_mesh,
+                      skeleton=skeleton)
     size = fea_element_size_mm or default_element_size_mm(input_mesh)
     try:
         fea = fea_mesh(step, element_size_mm=size, order=fea_order,
@@ -78,8 +83,10 @@ def default_element_size_mm(mesh: Mesh) -> float:
     return FEA_ELEMENT_SIZE_FRACTION * mesh.bbox_diagonal_mm
 
 
-def preview_glb(reconstruction: Mesh, input_mesh: Mesh) -> bytes:
-    """glTF 2.0 binary with two named nodes: the reconstruction and a translucent ghost."""
+def preview_glb(reconstruction: Mesh, input_mesh: Mesh, *,
+                skeleton: MedialAxis | None = None) -> bytes:
+    """glTF 2.0 binary with named nodes: the reconstruction, a translucent ghost and,
+    if given, the medial ``skeleton`` (its faces, vertex colours by thickness 2r)."""
     import trimesh
     from trimesh.visual.material import PBRMaterial
 
@@ -98,6 +105,9 @@ def preview_glb(reconstruction: Mesh, input_mesh: Mesh) -> bytes:
                            node_name=RECONSTRUCTION_NODE, geom_name=RECONSTRUCTION_NODE)
         scene.add_geometry(node_mesh(input_mesh, [0.8, 0.8, 0.8, 0.25], True),
                            node_name=GHOST_NODE, geom_name=GHOST_NODE)
+        if skeleton is not None and len(skeleton.faces):
+            scene.add_geometry(skeleton_trimesh(skeleton), node_name=SKELETON_NODE,
+                               geom_name=SKELETON_NODE)
         data = scene.export(file_type="glb")
     except Exception as exc:
         reraise_if_host(exc)
@@ -106,3 +116,21 @@ def preview_glb(reconstruction: Mesh, input_mesh: Mesh) -> bytes:
         raise ExportFailed("The GLB exporter returned something that is not GLB.")
     return bytes(data)
 
+
+def skeleton_trimesh(skeleton: MedialAxis):  # noqa: ANN201 - trimesh is imported lazily
+    """The medial faces (at most ``SKELETON_GLB_MAX_FACES``, evenly subsampled) with vertex
+    colours from thin (blue) to thick (red) by 2r."""
+    import trimesh
+
+    faces = np.asarray(skeleton.faces)
+    if len(faces) > SKELETON_GLB_MAX_FACES:
+        faces = faces[np.linspace(0, len(faces) - 1, SKELETON_GLB_MAX_FACES).astype(np.int64)]
+    used, inverse = np.unique(faces, return_inverse=True)
+    thickness = 2.0 * np.asarray(skeleton.radii)[used]
+    span = float(np.ptp(thickness)) if thickness.size else 0.0
+    t = (thickness - thickness.min()) / span if span > 0 else np.zeros_like(thickness)
+    rgba = np.stack([t, 1.0 - np.abs(2.0 * t - 1.0), 1.0 - t, np.ones_like(t)], axis=1)
+    tm = trimesh.Trimesh(np.asarray(skeleton.centers)[used], inverse.reshape(-1, 3),
+                         process=False)
+    tm.visual = trimesh.visual.ColorVisuals(tm, vertex_colors=(255 * rgba).astype(np.uint8))
+    return tm

@@ -19,6 +19,7 @@ from .fea_check import fea_sizing, verify_extras
 from .glb_check import preview_ghost
 from .ingest import ingest
 from .loadcase import LoadCase, parse_load_case
+from .medial.stage import MEDIAL_NPZ, SKELETON_PLY, run_medial
 from .params import ReconstructParams
 from .prepare import prepare
 from .progress import ProgressAbort, guard, reraise_if_host
@@ -28,12 +29,14 @@ from .verify import build_report, report_json
 
 __all__ = ["STAGES", "JobInputs", "PipelineOutput", "run_pipeline", "ARTIFACT_NAMES"]
 
-STAGES = ("ingest", "prepare", "reconstruct", "export", "verify")
+STAGES = ("ingest", "prepare", "medial", "reconstruct", "export", "verify")
 ARTIFACT_NAMES = ("model.step", "preview.glb", "mesh.msh", "mesh.inp", "mesh.bdf", "mesh.vtu",
-                  "report.json", "report.html")
+                  "report.json", "report.html",
+                  SKELETON_PLY, MEDIAL_NPZ)
 
 # Share of the overall progress each stage covers (sums to 1), measured on corpus cases.
-_WEIGHTS = {"ingest": 0.03, "prepare": 0.07, "reconstruct": 0.55, "export": 0.3, "verify": 0.05}
+_WEIGHTS = {"ingest": 0.03, "prepare": 0.06, "medial": 0.06, "reconstruct": 0.5, "export": 0.3,
+            "verify": 0.05}
 
 
 @dataclass(frozen=True)
@@ -61,7 +64,7 @@ def run_pipeline(
     *,
     on_progress: Callable[[str, float], None] | None = None,
 ) -> PipelineOutput:
-    """Run ingest → prepare → reconstruct → export → verify.
+    """Run ingest → prepare → medial → reconstruct → export → verify.
 
     ``on_progress(stage, overall_fraction)`` is called at each stage start and
     at sub-steps (``stage`` is then ``"<stage>: <sub-step>"``); whatever it
@@ -90,6 +93,9 @@ def _run(inputs: JobInputs, params: ReconstructParams, load_case: LoadCase | Non
         ingested = ingest(inputs.model, inputs.model_filename, params)
     with tracker.stage("prepare", ReconstructionFailed):
         prepared = prepare(ingested.mesh, params.target_faces, on_step=tracker.sub("prepare"))
+    with tracker.stage("medial", ReconstructionFailed):
+        medial = run_medial(prepared.reference, params.mat_method,
+                            on_step=tracker.sub("medial"))
     with tracker.stage("reconstruct", ReconstructionFailed):
         recon = reconstruct(prepared.mesh, prepared.bodies, prepared.reference, params,
                             on_step=tracker.sub("reconstruct"))
@@ -99,7 +105,7 @@ def _run(inputs: JobInputs, params: ReconstructParams, load_case: LoadCase | Non
                           ghost_mesh=preview_ghost(ingested.raw_mesh),
                           fea_order=params.fea_order,
                           fea_element_size_mm=sizing["sizing"]["element_size_mm"],
-                          on_step=tracker.sub("export"))
+                          skeleton=medial.axis, on_step=tracker.sub("export"))
     with tracker.stage("verify", ExportFailed):
         # The verify stage's own time is measured up to here; report.json carries it.
         tracker.stages["verify"] = {"seconds": 0.0}
@@ -107,11 +113,12 @@ def _run(inputs: JobInputs, params: ReconstructParams, load_case: LoadCase | Non
         extras = verify_extras(ingested.mesh, exported.fea, exported.artifacts["preview.glb"],
                                load_case, sizing, on_step=tracker.sub("verify"))
         report = build_report(params, ingested, prepared, recon, exported, tracker.stages,
-                              extra=extras.report, extra_warnings=extras.warnings)
+                              extra=extras.report, extra_warnings=extras.warnings,
+                              medial=medial.report)
         report["stages"]["verify"]["seconds"] = time.perf_counter() - t0
         page = render_report_html(report, input_mesh=ingested.mesh, reconstruction=recon.surface,
                                   energy_skin=extras.energy_skin)
-        artifacts = {"model.step": recon.step, **exported.artifacts,
+        artifacts = {"model.step": recon.step, **exported.artifacts, **medial.artifacts,
                      **extras.artifacts,
                      "report.json": report_json(report), "report.html": page}
     tracker.progress("done", 1.0)

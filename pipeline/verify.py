@@ -34,10 +34,12 @@ def build_report(
     exported: ExportResult,
     stages: dict[str, dict[str, float]],
     *,
+    medial: dict[str, Any] | None = None,
     extra: dict[str, Any] | None = None,
     extra_warnings: list[str] | None = None,
 ) -> dict[str, Any]:
-    """The report dict (JSON-ready) of one pipeline run."""
+    """The report dict (JSON-ready) of one pipeline run (``medial``: the medial stage's
+    report, see :func:`pipeline.medial.stage.run_medial`)."""
     input_volume = abs(prepared.reference.volume_mm3)
     volume = recon.check.volume_mm3
     warnings = [
@@ -46,6 +48,7 @@ def build_report(
         *recon.report.get("warnings", []),
         *exported.report.get("fea", {}).get("warnings", []),
         *(extra_warnings or []),
+        *(medial or {}).get("warnings", []),
     ]
     bbox = ingested.mesh.bbox
     report = {
@@ -68,6 +71,7 @@ def build_report(
         "attempts": recon.report.get("attempts", []),
         "gates": recon.report.get("gates", []),
         "fea": exported.report.get("fea", {}),
+        "medial": medial if medial is not None else {},
         "params": params.to_dict(),
         "stage_reports": {
             "ingest": _without(ingested.report, "warnings"),
