@@ -77,8 +77,8 @@ def box_surface_samples(size, spacing: float, rng) -> tuple[np.ndarray, np.ndarr
         u, v = [a for a in range(3) if a != axis]
         nu, nv = (max(2, int(round(size[a] / spacing))) for a in (u, v))
         gu, gv = np.meshgrid((np.arange(nu) + 0.5) / nu, (np.arange(nv) + 0.5) / nv)
-        jitter = 0.2 * (rng.random((2, gu.size)) - 0.5)
-        for side in (0.0, 1.0):
+        for side in (0.0, 1.0):  # each side its own jitter: no exactly opposite pairs
+            jitter = 0.2 * (rng.random((2, gu.size)) - 0.5)
             p = np.zeros((gu.size, 3))
             p[:, u] = (gu.ravel() + jitter[0] / nu) * size[u]
             p[:, v] = (gv.ravel() + jitter[1] / nv) * size[v]
