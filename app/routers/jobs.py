@@ -25,6 +25,8 @@ from jobs.states import IllegalTransition, JobStatus
 
 log = logging.getLogger(__name__)
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
+#: larger offsets overflowed SQLite's INTEGER (a 500 found by schemathesis)
+MAX_OFFSET = 2**31 - 1
 
 _UPLOAD_DOC = {
     "requestBody": {
@@ -77,7 +79,7 @@ async def submit_job(
 def list_jobs(request: Request, runtime: RuntimeDep, caller: PrincipalDep,
               status: Annotated[JobStatus | None, Query()] = None,
               limit: Annotated[int, Query(ge=1, le=200)] = 50,
-              offset: Annotated[int, Query(ge=0)] = 0) -> JobList:
+              offset: Annotated[int, Query(ge=0, le=MAX_OFFSET)] = 0) -> JobList:
     """Jobs newest first; ``next_offset`` is null on the last page."""
     jobs, total = runtime.ledger.list(status=status, limit=limit, offset=offset,
                                        tenant=caller.tenant)

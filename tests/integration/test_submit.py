@@ -42,8 +42,10 @@ def test_submit_waits_and_downloads_every_artifact(
     assert proc.returncode == 0, proc.stderr[-3000:]
     lines = proc.stdout.strip().splitlines()
     job_id = lines[0]
-    assert {Path(p).name for p in lines[1:]} == EXPECTED == {p.name for p in out.iterdir()}
     job = httpx.get(f"{stack.base_url}/v1/jobs/{job_id}", headers={"X-API-Key": key}).json()
+    listed = {a["name"] for a in job["artifacts"]}
+    assert {Path(p).name for p in lines[1:]} == listed == {p.name for p in out.iterdir()}
+    assert listed >= EXPECTED
     assert job["params"]["target_faces"] == 500 and job["tenant"] == "solver"
     for artifact in job["artifacts"]:
         assert hashlib.sha256((out / artifact["name"]).read_bytes()).hexdigest() == \

@@ -14,7 +14,8 @@ with warnings.catch_warnings():
     warnings.simplefilter("ignore")
     from fastapi.testclient import TestClient
 
-_SAMPLE = re.compile(r'^[a-z_][a-z0-9_]*(\{[a-z_]+="[^"]*"(,[a-z_]+="[^"]*")*\})? (-?[0-9.e+]+|NaN)$')
+_LABELS = r'(\{[a-z_]+="[^"]*"(,[a-z_]+="[^"]*")*\})?'
+_SAMPLE = re.compile(rf"^[a-z_][a-z0-9_]*{_LABELS} (-?[0-9.e+]+|NaN)$")
 
 
 def test_metrics_exposition(tmp_path: Path) -> None:

@@ -172,3 +172,9 @@ def test_limits_have_distinct_codes(tmp_path: Path) -> None:
         assert _code(_post(c), 422) == "too_many_triangles"  # 12 > 10
         big = binary_stl(box_triangles(), count=None) * 20
         assert _code(_post(c, data=big), 413) == "upload_too_large"
+
+
+def test_huge_list_offset_is_a_422_not_a_500(client: TestClient) -> None:
+    # found by schemathesis: the offset overflowed SQLite's INTEGER
+    assert _code(client.get("/v1/jobs", params={"offset": 2**63}), 422) == "invalid_request"
+    assert client.get("/v1/jobs", params={"offset": 2**31 - 1}).json()["items"] == []
