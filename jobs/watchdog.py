@@ -7,8 +7,12 @@ Runs as a thread in every API process (``to2cad api`` and ``serve``), every
   lost its worker (killed, host gone, its message lost with a Redis restart):
   re-enqueued, at most ``TO2CAD_WATCHDOG_MAX_REQUEUES`` times, then failed
   with ``heartbeat_lost``;
-* a **queued** job untouched for as long while the broker queue is *empty*
-  lost its message (a broker restart without persistence): re-enqueued.
+* a **queued** job untouched for as long lost its message (a broker restart
+  without persistence): re-enqueued.
+
+Both only while the broker queue is *empty*: a waiting message means workers
+are busy or away, and re-enqueuing (or failing) then would only pile up
+duplicates or fail jobs a returning worker would have run.
 
 Several API processes may sweep at once: each re-enqueue is claimed with a
 conditional ``UPDATE`` (:meth:`Ledger.claim_requeue`), so one process wins.
@@ -44,7 +48,12 @@ def sweep(runtime: Runtime, celery: Celery) -> SweepResult:
     settings, ledger = runtime.settings, runtime.ledger
     cutoff = utcnow() - timedelta(seconds=settings.stale_after_s)
     result = SweepResult()
-    for job in ledger.stale_jobs(cutoff):
+    stale, waiting = ledger.stale_jobs(cutoff), ledger.queued_before(cutoff)
+    if not (stale or waiting) or queue_depth(celery, settings.queue_name) > 0:
+        # Messages are waiting: workers are busy or away, and re-enqueuing (or failing)
+        # now would only pile up duplicates; decide once the queue has drained.
+        return result
+    for job in stale:
         if job.requeues >= settings.watchdog_max_requeues:
             try:
                 done = ledger.finish(job.id, JobStatus.FAILED, error_code="heartbeat_lost",
@@ -61,13 +70,11 @@ def sweep(runtime: Runtime, celery: Celery) -> SweepResult:
             enqueue_reconstruct(celery, job.id)
             result.requeued.append(job.id)
             log.warning("no heartbeat; job re-enqueued", extra={"job_id": job.id})
-    waiting = ledger.queued_before(cutoff)
-    if waiting and queue_depth(celery, settings.queue_name) == 0:
-        for job in waiting:
-            if ledger.claim_requeue(job.id, cutoff):
-                enqueue_reconstruct(celery, job.id)
-                result.requeued.append(job.id)
-                log.warning("queued job without a message; re-enqueued", extra={"job_id": job.id})
+    for job in waiting:
+        if ledger.claim_requeue(job.id, cutoff):
+            enqueue_reconstruct(celery, job.id)
+            result.requeued.append(job.id)
+            log.warning("queued job without a message; re-enqueued", extra={"job_id": job.id})
     return result
 
 

@@ -81,7 +81,7 @@ def test_redis_restarted_during_a_batch_every_job_ends_terminal(
     redis = PrivateRedis(tmp_path / "redis")
     redis.start()
     try:
-        stack = _stack(make_stack, tmp_path, postgres_url, redis.url)
+        stack = _stack(make_stack, tmp_path, postgres_url, redis.url, watchdog_max_requeues="5")
         stack.start_worker()
         with stack.client() as client:
             ids = [submit(client, box_stl())["id"] for _ in range(6)]

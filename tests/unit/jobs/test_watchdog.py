@@ -37,6 +37,8 @@ def test_stale_running_job_is_requeued_once_then_failed(tmp_path: Path) -> None:
     assert sweep(rt, celery).requeued == [job.id]
     assert queue_depth(celery, rt.settings.queue_name) == 1
     assert sweep(rt, celery).requeued == []  # claimed: not re-enqueued twice
+    for path in (rt.settings.broker_dir / "queue").iterdir():
+        path.unlink()  # taken by a worker that died too
     _age(rt, job.id, 60)
     result = sweep(rt, celery)
     assert result.failed == [job.id]
@@ -57,3 +59,17 @@ def test_queued_job_is_requeued_only_when_the_queue_is_empty(tmp_path: Path) -> 
         path.unlink()  # the broker lost every message
     assert sweep(rt, celery).requeued == [waiting.id]
     assert queue_depth(celery, rt.settings.queue_name) == 1
+
+
+def test_nothing_is_decided_while_messages_wait(tmp_path: Path) -> None:
+    from jobs.queue import enqueue_reconstruct
+
+    rt, celery = _setup(tmp_path, watchdog_max_requeues=0)
+    job = rt.ledger.create({}, {})
+    rt.ledger.start_attempt(job.id, worker="dead:1")
+    _age(rt, job.id, 60)
+    enqueue_reconstruct(celery, "e" * 32)  # workers are away: a message waits
+    assert sweep(rt, celery).failed == []
+    for path in (rt.settings.broker_dir / "queue").iterdir():
+        path.unlink()
+    assert sweep(rt, celery).failed == [job.id]
