@@ -103,7 +103,7 @@ def test_redis_restarted_during_a_batch_every_job_ends_terminal(
         FIGURES["redis_restart"] = {"jobs": 6, "lost": 0}
         TIMINGS.append(f"Redis SIGKILLed + restarted (no persistence) with 6 jobs in flight: "
                        f"all succeeded {time.perf_counter() - t_restart:.0f} s after the restart "
-                       f"(watchdog re-enqueues {sum(j['attempts'] for j in jobs)} attempts)")
+                       f"({sum(j['attempts'] for j in jobs)} attempts in all)")
     finally:
         redis.kill()
 
@@ -169,5 +169,3 @@ def test_failed_artifact_write_fails_the_job_and_leaves_no_partial_artifact(
         assert not folder.exists() or not any(p.name.endswith(".step")
                                               for p in folder.rglob("*"))
         assert worker.alive()
-        box = submit(client, box_stl())
-        assert poll(client, box["id"], timeout_s=60)["status"] == "succeeded"

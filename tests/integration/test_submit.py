@@ -60,8 +60,11 @@ def test_submit_waits_and_downloads_every_artifact(
 
 
 def test_submit_retries_until_the_server_is_up_and_creates_one_job(
-        make_stack, tmp_path: Path) -> None:
-    stack: Stack = make_stack(service_env(data_dir=str(tmp_path / "data")), [*TO2CAD, "serve"])
+        make_stack, tmp_path: Path, fresh_postgres_url: str, redis_url: str) -> None:
+    env = service_env(data_dir=str(tmp_path / "data"), database_url=fresh_postgres_url,
+                      broker_url=redis_url, queue_name=f"to2cad-test-{uuid.uuid4().hex[:8]}")
+    stack: Stack = make_stack(env, [*TO2CAD, "api"])
+    stack.start_worker()
     model = tmp_path / "box.stl"
     model.write_bytes(box_stl())
     starter = threading.Timer(2.0, stack.start_api)  # the server comes up after the client
