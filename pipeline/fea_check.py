@@ -65,7 +65,7 @@ def stiffness_check(input_mesh: Mesh, fea: FeaMesh, load_case: LoadCase, *,
     progress = guard(on_step)
     try:
         progress("proposal tet mesh", 0.0)
-        surface = _proposal_surface(input_mesh)
+        surface = _proposal_surface(input_mesh, element_size_mm)
         proposal_mesh = surface_tet_mesh(surface, element_size_mm=element_size_mm)
         progress("proposal FE solve", 0.2)
         proposal = static_analysis(proposal_mesh.nodes, proposal_mesh.tets, load_case)
@@ -86,12 +86,31 @@ def stiffness_check(input_mesh: Mesh, fea: FeaMesh, load_case: LoadCase, *,
     return result, recon
 
 
-def _proposal_surface(mesh: Mesh) -> Mesh:
-    if mesh.n_faces <= STIFFNESS_PROPOSAL_MAX_FACES:
-        return mesh
+def _proposal_surface(mesh: Mesh, element_size_mm: float) -> Mesh:
+    """The proposal's surface at about the FE size: decimated if huge, and its long
+    edges split at their midpoints (exact for the facets, so the shape is unchanged)
+    so that the tets at the surface are as fine as the reconstruction's."""
+    import math
+
+    import pymeshlab
+
+    from .ingest import compact
     from .prepare import decimate
 
-    return decimate(mesh, STIFFNESS_PROPOSAL_MAX_FACES)
+    if mesh.n_faces > STIFFNESS_PROPOSAL_MAX_FACES:
+        mesh = decimate(mesh, STIFFNESS_PROPOSAL_MAX_FACES)
+    tris = mesh.triangles
+    longest = float(np.linalg.norm(tris - np.roll(tris, 1, axis=1), axis=2).max())
+    if longest <= 2.0 * element_size_mm:
+        return mesh
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(np.array(mesh.vertices), np.array(mesh.faces, dtype=np.int32)))
+    ms.meshing_surface_subdivision_midpoint(
+        iterations=min(10, math.ceil(math.log2(longest / element_size_mm)) + 1),
+        threshold=pymeshlab.PureValue(element_size_mm))
+    m = ms.current_mesh()
+    return compact(np.asarray(m.vertex_matrix(), dtype=np.float64),
+                   np.asarray(m.face_matrix(), dtype=np.int64))
 
 
 def _failed(reason: str) -> dict[str, Any]:
@@ -130,11 +149,25 @@ class VerifyExtras:
         return None if self.reconstruction_fe is None else energy_skin(self.reconstruction_fe)
 
 
-def fea_sizing(prepared: Mesh, user_size_mm: float | None) -> dict[str, Any]:
-    """Thickness statistics of the prepared surface and the tet size they imply."""
-    samples = ray_thickness_mm(prepared)
-    return {"thickness": thickness_summary(samples, source="inward_ray"),
-            "sizing": fea_element_size(prepared, samples, user_size_mm)}
+def fea_sizing(prepared: Mesh, user_size_mm: float | None, *,
+               medial_radii: np.ndarray | None = None) -> dict[str, Any]:
+    """Thickness statistics and the tet size they imply.
+
+    The tet size comes from the inward-ray thickness of the prepared surface: the
+    medial balls' 2 r has a long tail of tiny radii at convex edges and corners (a
+    20 x 10 x 5 mm box gave p05 = 0.22 mm), which would size every part by its
+    corners. The reported thickness histogram is the medial one when it exists.
+    """
+    rays = ray_thickness_mm(prepared)
+    if medial_radii is not None and len(medial_radii):
+        thickness = thickness_summary(2.0 * np.asarray(medial_radii, np.float64),
+                                      source="medial_2r")
+    else:
+        thickness = thickness_summary(rays, source="inward_ray")
+    sizing = fea_element_size(prepared, rays, user_size_mm)
+    sizing["thickness_p05_inward_ray_mm"] = thickness_summary(rays, source="inward_ray").get(
+        "p05_mm")
+    return {"thickness": thickness, "sizing": sizing}
 
 
 def verify_extras(input_mesh: Mesh, fea: FeaMesh, glb: bytes, load_case: LoadCase | None,

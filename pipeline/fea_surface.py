@@ -78,9 +78,24 @@ def _merge_shell(gmsh: Any, surface: Mesh, faces: np.ndarray, tmp: str, name: st
     """Merge one closed shell as an STL; returns its discrete surface tag."""
     before = {t for _, t in gmsh.model.getEntities(2)}
     path = os.path.join(tmp, f"{name}.stl")
-    Mesh(surface.vertices, surface.faces[faces]).to_trimesh().export(path, file_type="stl")
+    with open(path, "wb") as fh:
+        fh.write(_binary_stl(surface.vertices[surface.faces[faces]]))
     gmsh.merge(path)
     new = [t for _, t in gmsh.model.getEntities(2) if t not in before]
     if len(new) != 1:
         raise ExportFailed(f"gmsh read {len(new)} surfaces from one shell.")
     return new[0]
+
+
+def _binary_stl(triangles: np.ndarray) -> bytes:
+    """Binary STL of (m, 3, 3) corners. The header must not be all zero bytes: gmsh
+    4.15 refused such a file of 12 triangles ("Error loading")."""
+    cross = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    normals = cross / np.maximum(np.linalg.norm(cross, axis=1), 1e-300)[:, None]
+    records = np.zeros(len(triangles), dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)),
+                                              ("a", "<u2")])
+    records["n"] = normals
+    records["v"] = triangles
+    header = b"binary STL written by to2cad".ljust(80, b" ")
+    return header + np.uint32(len(triangles)).tobytes() + records.tobytes()
+

@@ -100,7 +100,8 @@ def _run(inputs: JobInputs, params: ReconstructParams, load_case: LoadCase | Non
         recon = reconstruct(prepared.mesh, prepared.bodies, prepared.reference, params,
                             on_step=tracker.sub("reconstruct"))
     with tracker.stage("export", ExportFailed):
-        sizing = fea_sizing(prepared.mesh, params.fea_element_size_mm)
+        sizing = fea_sizing(prepared.mesh, params.fea_element_size_mm,
+                            medial_radii=medial.axis.radii)
         exported = export(recon.step, recon.surface, ingested.mesh,
                           ghost_mesh=preview_ghost(ingested.raw_mesh),
                           fea_order=params.fea_order,
@@ -117,7 +118,8 @@ def _run(inputs: JobInputs, params: ReconstructParams, load_case: LoadCase | Non
                               medial=medial.report)
         report["stages"]["verify"]["seconds"] = time.perf_counter() - t0
         page = render_report_html(report, input_mesh=ingested.mesh, reconstruction=recon.surface,
-                                  energy_skin=extras.energy_skin)
+                                  energy_skin=extras.energy_skin,
+                                  skeleton=(medial.axis.centers, medial.axis.radii))
         artifacts = {"model.step": recon.step, **exported.artifacts, **medial.artifacts,
                      **extras.artifacts,
                      "report.json": report_json(report), "report.html": page}

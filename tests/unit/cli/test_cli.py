@@ -10,8 +10,14 @@ import pytest
 from cli.main import build_parser, main
 from tests.integration.samples import bad_inputs, box_stl
 
-EXPECTED = {"model.step", "preview.glb", "mesh.msh", "mesh.inp", "mesh.vtu", "report.json",
-            "skeleton.ply", "medial.npz"}
+EXPECTED = {"model.step", "preview.glb", "mesh.msh", "mesh.inp", "mesh.bdf", "mesh.vtu",
+            "report.json", "report.html", "skeleton.ply", "medial.npz"}
+#: a cantilever load case for the 20 x 10 x 5 mm box of ``box_stl``: clamped at x = 0,
+#: pulled down at x = 20
+BOX_LOAD_CASE = {"supports": [{"type": "fixed", "region": {"box": [-1, -1, -1, 0.01, 11, 6]}}],
+                 "loads": [{"region": {"box": [19.99, -1, -1, 21, 11, 6]},
+                            "force_N": [0, 0, -100]}],
+                 "material": {"E_MPa": 70000, "nu": 0.3}}
 
 
 def test_parser_defaults() -> None:
@@ -61,3 +67,31 @@ def test_not_yet_supported_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture
                  "--thickness-scale", "1.3"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "not_yet_supported" in err[0]
+
+
+def test_load_case_end_to_end(tmp_path: Path) -> None:
+    model = tmp_path / "box.stl"
+    model.write_bytes(box_stl())
+    case = tmp_path / "case.json"
+    case.write_text(json.dumps(BOX_LOAD_CASE))
+    out = tmp_path / "out"
+    assert main(["reconstruct", str(model), "--out", str(out), "-q",
+                 "--load-case", str(case)]) == 0
+    stiffness = json.loads((out / "report.json").read_text())["stiffness"]
+    assert stiffness["status"] == "ok"
+    assert stiffness["proposal"]["strain_energy_J"] > 0
+    assert stiffness["energy_ratio"] is not None and stiffness["energy_volume_ratio"] is not None
+    inp = (out / "mesh.inp").read_text()
+    assert "*SURFACE, NAME=support_1, TYPE=ELEMENT" in inp and "NSET=load_1" in inp
+    assert (out / "report.html").read_bytes().startswith(b"<!DOCTYPE html>")
+
+
+def test_bad_load_case_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    model = tmp_path / "box.stl"
+    model.write_bytes(box_stl())
+    case = tmp_path / "case.json"
+    case.write_text('{"supports": []}')
+    assert main(["reconstruct", str(model), "--out", str(tmp_path / "o"), "-q",
+                 "--load-case", str(case)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "invalid_load_case" in err[0]
