@@ -9,6 +9,7 @@ def test_defaults_match_the_pipeline_defaults() -> None:
     assert params.pipeline_kwargs() == {
         "strategy": "auto", "units": "mm", "thickness_scale": 1.0, "target_faces": 3000,
         "min_island_volume_fraction": 0.005, "fea_order": 1, "fea_element_size_mm": None,
+        "mat_method": "shrinking_ball",
     }
 
 

@@ -19,7 +19,8 @@ from jobs.states import JobStatus
 from tests.integration.samples import box_stl
 from worker.tasks import _reconstruct
 
-EXPECTED = {"model.step", "preview.glb", "mesh.msh", "mesh.inp", "mesh.vtu", "report.json"}
+EXPECTED = {"model.step", "preview.glb", "mesh.msh", "mesh.inp", "mesh.vtu", "report.json",
+            "skeleton.ply", "medial.npz"}
 
 
 @pytest.fixture
