@@ -12,7 +12,8 @@ from tests.integration.conftest import TIMINGS, TO2CAD, service_env
 from tests.integration.samples import bad_inputs, box_stl
 
 pytestmark = pytest.mark.integration
-EXPECTED = {"model.step", "preview.glb", "mesh.msh", "mesh.inp", "mesh.vtu", "report.json"}
+EXPECTED = {"model.step", "preview.glb", "mesh.msh", "mesh.inp", "mesh.bdf", "mesh.vtu",
+            "report.json", "report.html", "skeleton.ply", "medial.npz"}
 
 
 def _run(tmp_path: Path, *args: str) -> subprocess.CompletedProcess[str]:

@@ -19,8 +19,8 @@ from jobs.states import JobStatus
 from tests.integration.samples import box_stl
 from worker.tasks import _reconstruct
 
-EXPECTED = {"model.step", "preview.glb", "mesh.msh", "mesh.inp", "mesh.vtu", "report.json",
-            "skeleton.ply", "medial.npz"}
+EXPECTED = {"model.step", "preview.glb", "mesh.msh", "mesh.inp", "mesh.bdf", "mesh.vtu",
+            "report.json", "report.html", "skeleton.ply", "medial.npz"}
 
 
 @pytest.fixture
