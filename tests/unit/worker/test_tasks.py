@@ -47,8 +47,8 @@ def test_success_stores_every_artifact_with_its_hash(rt: Runtime) -> None:
         data = rt.storage.read_bytes(job_id, "artifacts", artifact.name)
         assert hashlib.sha256(data).hexdigest() == artifact.sha256 and len(data) == artifact.size
     assert rt.storage.read_bytes(job_id, "artifacts", "model.step").startswith(b"ISO-10303-21")
-    assert [s.stage for s in job.stages] == ["ingest", "prepare", "reconstruct", "export",
-                                             "verify"]
+    assert [s.stage for s in job.stages] == ["ingest", "prepare", "medial", "reconstruct",
+                                             "export", "verify"]
     assert job.worker and job.attempts == 1 and job.fraction == 1.0
 
 
