@@ -67,14 +67,16 @@ FEA_NETGEN_BELOW_SICN: float = 0.1
 #: Shrinking ball: masbcpp's "denoise preserve" angle (degrees). A ball whose
 #: separation angle would drop below it while r > |p - q| keeps its previous size.
 MAT_DENOISE_PRESERVE_DEG: float = 20.0
-#: Shrinking ball: iteration cap per point (converges in < 20 on every test shape).
-MAT_MAX_ITERATIONS: int = 64
 #: Shrinking ball convergence: a sample less than this fraction of r inside the
-#: ball counts as on it, and a step shrinking r by less than it ends the search
-#: (masbcpp's delta_convergence, relative). Bounds the radius error at r·1e-4.
-MAT_CONVERGENCE_FRACTION: float = 1e-4
+#: ball counts as on it (masbcpp's delta_convergence, relative). The radius is then
+#: at most 0.3 % too large; the slack lets the disk bounds of the kd-tree prune
+#: the leaves a tube's ball touches all around (~2x faster at 1M torus samples).
+MAT_CONVERGENCE_FRACTION: float = 3e-3
 #: Shrinking ball warm start: every k-th point is solved first from the cold radius.
 MAT_WARM_STRIDE: int = 16
+#: Shrinking ball warm start: levels are added (every k-th of every k-th …) until
+#: at most this many points are solved from the cold radius.
+MAT_COLD_MAX_POINTS: int = 4096
 #: Warm-start radius = this × the radius of the nearest first-pass point.
 MAT_WARM_START_FACTOR: float = 1.5
 #: Samples closer than this fraction of the bbox diagonal to the ball's own point

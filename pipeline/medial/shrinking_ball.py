@@ -30,6 +30,7 @@ import numpy as np
 from ..errors import InvalidInput
 from ..tolerances import (
     MAT_COINCIDENT_FRACTION,
+    MAT_COLD_MAX_POINTS,
     MAT_CONVERGENCE_FRACTION,
     MAT_DENOISE_PRESERVE_DEG,
     MAT_WARM_START_FACTOR,
@@ -111,46 +112,70 @@ def shrinking_ball(
     tree = build_tree(pts)
     sin_half = float(np.sin(np.radians(denoise_preserve_deg) / 2.0))
     coincident2 = (MAT_COINCIDENT_FRACTION * diag) ** 2
-    n = len(pts)
-    radii = np.full(n, r_cold)
-    feature = np.full(n, -1, dtype=np.int64)
-    stride = max(1, int(warm_stride))
-    first = np.arange(0, n, stride)
-    # The cold pass; with stride 1 it is the whole computation.
-    r1, q1, _ = _shrink(tree, pts, first, inward, np.full(len(first), r_cold), r_cold, sin_half,
-                        coincident2)
-    radii[first], feature[first] = r1, q1
-    restarts = 0
-    ok = q1 >= 0
-    if stride > 1 and not ok.any():
-        stride = 1  # nothing to warm-start from: solve everything cold
-        first = np.arange(n)
-        r1, q1, _ = _shrink(tree, pts, first, inward, np.full(n, r_cold), r_cold, sin_half,
-                            coincident2)
-        radii, feature = r1, q1
-    if stride > 1:
-        rest = np.setdiff1d(np.arange(n), first)
-        seed_tree = build_tree(pts[first[ok]])
-        seed_r = r1[ok][_nearest_seed(seed_tree, pts[rest])]
-        start = np.minimum(r_cold, MAT_WARM_START_FACTOR * seed_r)
-        r2, q2, empty = _shrink(tree, pts, rest, inward, start, r_cold, sin_half, coincident2)
-        redo = rest[empty]
-        restarts = len(redo)
-        if restarts:
-            r3, q3, _ = _shrink(tree, pts, redo, inward, np.full(restarts, r_cold), r_cold,
-                                sin_half, coincident2)
-            r2[empty], q2[empty] = r3, q3
-        radii[rest], feature[rest] = r2, q2
+    solve = _Solver(tree, pts, inward, r_cold, sin_half, coincident2)
+    radii, feature, restarts = solve(np.arange(len(pts)), max(1, int(warm_stride)))
     centers = pts + inward * radii[:, None]
     return BallResult(centers=centers, radii=radii, feature_index=feature,
                       n_cold_restarts=restarts)
 
 
-@nb.njit(parallel=True, cache=True)
+class _Solver:
+    """Multi-level warm start: every ``stride``-th point is solved first (recursively,
+    itself warm-started from a sparser level, down to ``MAT_COLD_MAX_POINTS`` cold
+    ones); the others start from ``MAT_WARM_START_FACTOR`` × their nearest solved
+    point's radius. A cold start from the bbox diagonal visits much of the tree,
+    so keeping the cold level small keeps the whole search near-linear."""
+
+    def __init__(self, tree: tuple, pts: np.ndarray, inward: np.ndarray, r_cold: float,
+                 sin_half: float, coincident2: float) -> None:
+        self.tree, self.pts, self.inward, self.r_cold = tree, pts, inward, r_cold
+        self.sin_half, self.coincident2 = sin_half, coincident2
+
+    def cold(self, which: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        r, q, _ = _shrink(self.tree, self.pts, which, self.inward,
+                          np.full(len(which), self.r_cold), self.r_cold, self.sin_half,
+                          self.coincident2)
+        return r, q
+
+    def __call__(self, which: np.ndarray, stride: int) -> tuple[np.ndarray, np.ndarray, int]:
+        if stride <= 1 or len(which) <= MAT_COLD_MAX_POINTS:
+            r, q = self.cold(which)
+            return r, q, 0
+        is_seed = np.zeros(len(which), dtype=bool)
+        is_seed[::stride] = True
+        r_seed, q_seed, restarts = self(which[is_seed], stride)
+        ok = q_seed >= 0
+        if not ok.any():  # nothing to warm-start from
+            r, q = self.cold(which)
+            return r, q, restarts
+        rest = which[~is_seed]
+        seed_tree = build_tree(self.pts[which[is_seed][ok]])
+        seed_r = r_seed[ok][_nearest_seed(seed_tree, self.pts[rest])]
+        start = np.minimum(self.r_cold, MAT_WARM_START_FACTOR * seed_r)
+        r_rest, q_rest, empty = _shrink(self.tree, self.pts, rest, self.inward, start,
+                                        self.r_cold, self.sin_half, self.coincident2)
+        if empty.any():
+            r_rest[empty], q_rest[empty] = self.cold(rest[empty])
+        radii = np.empty(len(which))
+        feature = np.empty(len(which), dtype=np.int64)
+        radii[is_seed], feature[is_seed] = r_seed, q_seed
+        radii[~is_seed], feature[~is_seed] = r_rest, q_rest
+        return radii, feature, restarts + int(empty.sum())
+
+
 def _shrink(tree: tuple, points: np.ndarray, which: np.ndarray, inward: np.ndarray,
             r_start: np.ndarray,
             r_cold: float, sin_half_preserve: float, coincident2: float) -> tuple:
     """Shrink the balls of points ``which``; returns (radii, feature index, none-found)."""
+    return _shrink_kernel(tree, points, which, inward, r_start, r_cold, sin_half_preserve,
+                          coincident2, 1.0 - MAT_CONVERGENCE_FRACTION)
+
+
+@nb.njit(parallel=True, cache=True)
+def _shrink_kernel(tree: tuple, points: np.ndarray, which: np.ndarray, inward: np.ndarray,
+                   r_start: np.ndarray, r_cold: float, sin_half_preserve: float,
+                   coincident2: float, shell: float) -> tuple:
+    # Tolerances are arguments, not globals: numba's cache would freeze a global's value.
     m = len(which)
     out_r = np.empty(m)
     out_q = np.full(m, -1, np.int64)
@@ -158,7 +183,7 @@ def _shrink(tree: tuple, points: np.ndarray, which: np.ndarray, inward: np.ndarr
     for k in nb.prange(m):
         i = which[k]
         r, q = _nested_ball(tree, i, points[i], inward[i], r_start[k], sin_half_preserve,
-                            coincident2)
+                            coincident2, shell)
         out_r[k] = r
         out_q[k] = q
         out_empty[k] = q < 0 and r_start[k] < r_cold
@@ -167,7 +192,7 @@ def _shrink(tree: tuple, points: np.ndarray, which: np.ndarray, inward: np.ndarr
 
 @nb.njit(cache=True)
 def _nested_ball(tree: tuple, i: int, p: np.ndarray, nv: np.ndarray, r0: float,
-                 sin_half_preserve: float, coincident2: float) -> tuple:
+                 sin_half_preserve: float, coincident2: float, shell: float) -> tuple:
     """Single-pass nested-ball search for point ``i`` with inward normal ``nv``.
 
     Every sample inside the current ball B(p + r nv, r) shrinks it to the ball
@@ -181,7 +206,6 @@ def _nested_ball(tree: tuple, i: int, p: np.ndarray, nv: np.ndarray, r0: float,
     pts, perm, lo, hi, left, right, bmin, bmax, dc, dn, dh, dr = tree
     r = r0
     q_best = -1
-    shell = 1.0 - MAT_CONVERGENCE_FRACTION
     c = np.empty(3)
     for d in range(3):
         c[d] = p[d] + nv[d] * r

@@ -102,7 +102,10 @@ def test_warm_start_matches_cold_start():
     points, normals = torus_samples(8000, rng)
     warm = shrinking_ball(points, normals)
     cold = shrinking_ball(points, normals, warm_stride=1)
-    assert np.allclose(warm.radii, cold.radii, rtol=1e-3)
+    # equal up to the convergence slack (a ball may end anywhere in its shell)
+    from pipeline.tolerances import MAT_CONVERGENCE_FRACTION
+
+    assert np.allclose(warm.radii, cold.radii, rtol=2 * MAT_CONVERGENCE_FRACTION)
 
 
 @pytest.mark.parametrize("points, normals", [
