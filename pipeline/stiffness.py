@@ -269,27 +269,30 @@ def _linear_solve(a: Any, rhs: list[np.ndarray], basis: Any,
     import scipy.sparse.linalg as spla
 
     t0 = time.perf_counter()
-    amg = _amg(a, basis, free) if a.shape[0] > STIFFNESS_DIRECT_MAX_DOFS else None
-    if amg is None:
-        try:
-            lu = spla.splu(a.tocsc(), permc_spec="MMD_AT_PLUS_A")
-        except RuntimeError as exc:  # "Factor is exactly singular": a mechanism
-            raise StiffnessUnavailable(f"The stiffness matrix is singular ({exc}); "
-                                       "a body is not held by the supports.") from None
-        xs = [lu.solve(b) for b in rhs]
-        return xs, {"method": "superlu", "seconds": time.perf_counter() - t0}
+    amg: Any = _amg(a, basis, free) if a.shape[0] > STIFFNESS_DIRECT_MAX_DOFS else None
     xs, iterations = [], []
-    for b in rhs:
+    for b in rhs if amg is not None else []:
         residuals: list[float] = []
         x = amg.solve(b, tol=STIFFNESS_SOLVER_RTOL, accel="cg", maxiter=2000,
                       residuals=residuals)
         if not np.all(np.isfinite(x)) or residuals[-1] > 1e3 * STIFFNESS_SOLVER_RTOL * max(
                 residuals[0], 1e-300):
-            raise StiffnessUnavailable("The AMG-preconditioned CG did not converge.")
+            break  # ill-conditioned (slivers, a nearly free body): try the direct solver
         xs.append(x)
         iterations.append(len(residuals) - 1)
-    return xs, {"method": "pyamg-sa-cg", "iterations": iterations,
-                "seconds": time.perf_counter() - t0}
+    if amg is not None and len(xs) == len(rhs):
+        return xs, {"method": "pyamg-sa-cg", "iterations": iterations,
+                    "seconds": time.perf_counter() - t0}
+    try:
+        lu = spla.splu(a.tocsc(), permc_spec="MMD_AT_PLUS_A")
+    except RuntimeError as exc:  # "Factor is exactly singular": a mechanism
+        raise StiffnessUnavailable(f"The stiffness matrix is singular ({exc}); "
+                                   "a body is not held by the supports.") from None
+    xs = [lu.solve(b) for b in rhs]
+    if not all(np.all(np.isfinite(x)) for x in xs):
+        raise StiffnessUnavailable("The direct solve gave non-finite displacements.")
+    method = "superlu" if amg is None else "superlu (pyamg-sa-cg did not converge)"
+    return xs, {"method": method, "seconds": time.perf_counter() - t0}
 
 
 def _amg(a: Any, basis: Any, free: np.ndarray) -> Any:
