@@ -212,7 +212,12 @@ def api(host: str, port: int) -> int:
 
 
 def worker(concurrency: int | None, loglevel: str, hostname: str | None) -> int:
+    from pipeline.medial.warmup import compile_kernels
     from worker.celery_app import app, settings
+
+    # Compile before consuming: a cold numba cache would otherwise cost the first
+    # job 20-30 s of its time limit; the forked pool processes inherit the code.
+    print(f"to2cad worker: medial kernels ready in {compile_kernels():.1f} s", file=sys.stderr)
 
     argv = ["worker", f"--loglevel={loglevel}", "-Q", settings.queue_name,
             "--without-gossip", "--without-mingle"]

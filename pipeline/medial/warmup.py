@@ -1,0 +1,29 @@
+"""Compile (or load from numba's on-disk cache) the medial kernels ahead of time.
+
+The first call of a ``cache=True`` numba function in a fresh checkout compiles
+for 20-30 s. A worker calls :func:`compile_kernels` before it takes jobs, so
+that time is never charged to a job's time limit, and its forked pool
+processes inherit the compiled code.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from pipeline.medial.compute import medial_axis
+from pipeline.mesh import Mesh
+
+
+def compile_kernels() -> float:
+    """Run the shrinking-ball MAT once on a small sphere; returns the seconds it took."""
+    import trimesh
+
+    started = time.perf_counter()
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=10.0)
+    vertices = np.asarray(sphere.vertices, dtype=np.float64)
+    mesh = Mesh(vertices=vertices, faces=np.asarray(sphere.faces, dtype=np.int64))
+    normals = vertices / np.linalg.norm(vertices, axis=1, keepdims=True)
+    medial_axis(mesh, normals)
+    return time.perf_counter() - started
