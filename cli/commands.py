@@ -211,13 +211,28 @@ def api(host: str, port: int) -> int:
     return EXIT_OK
 
 
+def _fill_numba_cache() -> None:
+    """Compile the medial kernels into numba's on-disk cache before consuming.
+
+    A cold cache would cost the first job 20-30 s of its time limit. It runs in
+    a child process: GNU OpenMP (numba's parallel layer) used in this process
+    would make the pool's forked children abort.
+    """
+    code = ("from pipeline.medial.warmup import compile_kernels; "
+            "print(f'{compile_kernels():.1f}')")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=False)
+    if done.returncode == 0:
+        print(f"to2cad worker: medial kernels ready in {done.stdout.strip()} s", file=sys.stderr)
+    else:  # not fatal: jobs then compile on first use
+        print(f"to2cad worker: kernel warm-up failed: {done.stderr.strip()[-300:]}",
+              file=sys.stderr)
+
+
 def worker(concurrency: int | None, loglevel: str, hostname: str | None) -> int:
-    from pipeline.medial.warmup import compile_kernels
     from worker.celery_app import app, settings
 
-    # Compile before consuming: a cold numba cache would otherwise cost the first
-    # job 20-30 s of its time limit; the forked pool processes inherit the code.
-    print(f"to2cad worker: medial kernels ready in {compile_kernels():.1f} s", file=sys.stderr)
+    _fill_numba_cache()
 
     argv = ["worker", f"--loglevel={loglevel}", "-Q", settings.queue_name,
             "--without-gossip", "--without-mingle"]

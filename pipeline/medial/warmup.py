@@ -1,9 +1,9 @@
 """Compile (or load from numba's on-disk cache) the medial kernels ahead of time.
 
 The first call of a ``cache=True`` numba function in a fresh checkout compiles
-for 20-30 s. A worker calls :func:`compile_kernels` before it takes jobs, so
-that time is never charged to a job's time limit, and its forked pool
-processes inherit the compiled code.
+for 20-30 s. ``to2cad worker`` runs :func:`compile_kernels` in a short-lived child process
+before it takes jobs, so that time is never charged to a job's time limit
+(never in the Celery parent: GNU OpenMP does not survive a fork).
 """
 
 from __future__ import annotations
