@@ -11,6 +11,8 @@ from typing import Any
 
 import httpx
 
+from pipeline.run import STAGES
+
 TERMINAL = {"succeeded", "failed", "cancelled"}
 DOWNLOADS = {"model.step": "model/step", "preview.glb": "model/gltf-binary",
              "mesh.msh": "text/plain", "report.json": "application/json"}
@@ -106,8 +108,7 @@ def end_to_end(base_url: str, stl: Path, tmp_path: Path) -> dict[str, Any]:
     stages = [e["progress"]["stage"] for n, e in events if n == "progress"]
     assert events[-1] == ("end", {"id": job["id"], "status": "succeeded"})
     assert "reconstruct" in stages and events[-2][1]["status"] == "succeeded"
-    assert [s["name"] for s in job["stages"]] == ["ingest", "prepare", "reconstruct", "export",
-                                                  "verify"]
+    assert [s["name"] for s in job["stages"]] == list(STAGES)
     return {"job": job, "wall_s": wall_s, "sizes": {n: a["size"] for n, a in listed.items()},
             "report": report, "n_events": len(events)}
 
