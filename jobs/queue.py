@@ -72,7 +72,17 @@ def enqueue_webhook(app: Celery, job_id: str, attempt: int = 1, *, countdown_s: 
 
 
 def revoke(app: Celery, task_id: str) -> None:
-    """Broadcast a revoke; a worker running the task kills the process executing it."""
+    """Broadcast a revoke; a worker running the task kills the process executing it.
+
+    On the embedded filesystem broker the revoke only discards a queued message:
+    there a terminated pool process left the worker consuming nothing more
+    (seen in the embedded cancel test), so a running job stops cooperatively at
+    its next progress report, where the task sees the ledger's ``cancelled``.
+    """
+    options = app.conf.broker_transport_options or {}
+    if "data_folder_in" in options:
+        app.control.revoke(task_id)
+        return
     app.control.revoke(task_id, terminate=True, signal="SIGTERM")
 
 

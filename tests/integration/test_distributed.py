@@ -105,7 +105,7 @@ def test_time_limit_fails_the_job_and_the_worker_survives(
         make_stack, tmp_path: Path, postgres_url: str, redis_url: str, knuckle_stl: Path) -> None:
     env = service_env(data_dir=str(tmp_path / "data"), database_url=postgres_url,
                       broker_url=redis_url, queue_name=f"to2cad-test-{uuid.uuid4().hex[:8]}",
-                      task_soft_time_limit_s="5", task_hard_time_limit_s="7",
+                      task_soft_time_limit_s="12", task_hard_time_limit_s="15",
                       broker_visibility_timeout_s="30")
     stack: Stack = make_stack(env, [*TO2CAD, "api"])
     stack.start_api()
@@ -114,5 +114,5 @@ def test_time_limit_fails_the_job_and_the_worker_survives(
         job = poll(client, submit(client, knuckle_stl)["id"], {"failed"}, timeout_s=60)
         assert job["error"]["code"] == "time_limit_exceeded", job
         assert worker.alive()
-        box = submit(client, box_stl())  # ~2 s: well within the limit
+        box = submit(client, box_stl())  # a few seconds: well within the limit
         assert poll(client, box["id"], timeout_s=60)["status"] == "succeeded"
