@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import logging
 import os
 import signal
@@ -11,7 +12,9 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 log = logging.getLogger("to2cad.cli")
 
@@ -26,83 +29,97 @@ def _error(message: str) -> None:
 # -- reconstruct -------------------------------------------------------------
 
 
-def reconstruct(args: argparse.Namespace) -> int:
+class _Exit(Exception):
+    """Ends a command with an exit code; its one-line message is already on stderr."""
+
+    def __init__(self, code: int) -> None:
+        super().__init__(code)
+        self.code = code
+
+
+def _exits(command: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
+    @functools.wraps(command)
+    def run(args: argparse.Namespace) -> int:
+        try:
+            return command(args)
+        except _Exit as exc:
+            return exc.code
+    return run
+
+
+def _validated(params: dict[str, Any]):  # type: ignore[no-untyped-def]
     from jobs.params import InvalidParams, validate_params
+
+    try:
+        return validate_params(params)
+    except InvalidParams as exc:
+        _error(f"invalid_params: {exc.message} {exc.details[0]['msg'] if exc.details else ''}")
+        raise _Exit(EXIT_INVALID_INPUT) from exc
+
+
+def _reading(read: Callable[[], Any]) -> Any:
+    try:
+        return read()
+    except OSError as exc:
+        _error(f"cannot read input: {exc.strerror or exc}: {exc.filename}")
+        raise _Exit(EXIT_INVALID_INPUT) from exc
+
+
+def _running(run: Callable[[], Any]) -> Any:
+    """Call the pipeline; invalid input exits 2, any other pipeline failure 1."""
     from pipeline.errors import InvalidInput, PipelineError
 
     try:
-        job_params = validate_params({
-            "strategy": args.strategy, "units": args.units,
-            "thickness_scale": args.thickness_scale, "target_faces": args.target_faces,
-            "fea_order": args.fea_order, "fea_element_size_mm": args.fea_element_size_mm,
-            "mat_method": args.mat_method,
-        })
-        inputs = _read_inputs(args)
-    except InvalidParams as exc:
-        _error(f"invalid_params: {exc.message} {exc.details[0]['msg'] if exc.details else ''}")
-        return EXIT_INVALID_INPUT
-    except OSError as exc:
-        _error(f"cannot read input: {exc.strerror or exc}: {exc.filename}")
-        return EXIT_INVALID_INPUT
-    try:
-        output = _run_with_progress(inputs, job_params.pipeline_kwargs(), quiet=args.quiet)
+        return run()
     except InvalidInput as exc:
         _error(f"{exc.code}: {exc.message}")
-        return EXIT_INVALID_INPUT
+        raise _Exit(EXIT_INVALID_INPUT) from exc
     except PipelineError as exc:
         _error(f"{exc.code}: {exc.message}")
-        return EXIT_FAILURE
-    except KeyboardInterrupt:
+        raise _Exit(EXIT_FAILURE) from exc
+    except KeyboardInterrupt as exc:
         _error("interrupted")
-        return EXIT_FAILURE
+        raise _Exit(EXIT_FAILURE) from exc
+
+
+def _write_and_list(out: Path, artifacts: dict[str, bytes]) -> int:
     try:
-        written = _write_outputs(args.out, output.artifacts)
+        written = _write_outputs(out, artifacts)
     except OSError as exc:
-        _error(f"cannot write outputs to {args.out}: {exc}")
+        _error(f"cannot write outputs to {out}: {exc}")
         return EXIT_FAILURE
     for path in written:
         print(path)
     return EXIT_OK
 
 
+@_exits
+def reconstruct(args: argparse.Namespace) -> int:
+    job_params = _validated({
+        "strategy": args.strategy, "units": args.units,
+        "thickness_scale": args.thickness_scale, "target_faces": args.target_faces,
+        "fea_order": args.fea_order, "fea_element_size_mm": args.fea_element_size_mm,
+        "mat_method": args.mat_method,
+    })
+    inputs = _reading(lambda: _read_inputs(args))
+    output = _running(lambda: _run_with_progress(inputs, job_params.pipeline_kwargs(),
+                                                 quiet=args.quiet))
+    return _write_and_list(args.out, dict(output.artifacts))
+
+
+@_exits
 def medial(args: argparse.Namespace) -> int:
     """``to2cad medial``: writes OUT/skeleton.ply and OUT/medial.json."""
     import json
 
-    from jobs.params import InvalidParams, validate_params
-    from pipeline.errors import InvalidInput, PipelineError
     from pipeline.medial.run_medial_only import medial_only
 
-    try:
-        job_params = validate_params({"units": args.units, "mat_method": args.mat_method})
-        data = args.input.read_bytes()
-    except InvalidParams as exc:
-        _error(f"invalid_params: {exc.message} {exc.details[0]['msg'] if exc.details else ''}")
-        return EXIT_INVALID_INPUT
-    except OSError as exc:
-        _error(f"cannot read input: {exc.strerror or exc}: {exc.filename}")
-        return EXIT_INVALID_INPUT
-    try:
-        result = medial_only(data, args.input.name, job_params.pipeline_kwargs())
-    except InvalidInput as exc:
-        _error(f"{exc.code}: {exc.message}")
-        return EXIT_INVALID_INPUT
-    except PipelineError as exc:
-        _error(f"{exc.code}: {exc.message}")
-        return EXIT_FAILURE
-    except KeyboardInterrupt:
-        _error("interrupted")
-        return EXIT_FAILURE
+    job_params = _validated({"units": args.units, "mat_method": args.mat_method})
+    data = _reading(args.input.read_bytes)
+    result = _running(lambda: medial_only(data, args.input.name, job_params.pipeline_kwargs()))
     summary = json.dumps(result.summary, indent=2, allow_nan=False).encode() + b"\n"
-    try:
-        written = _write_outputs(args.out, {"skeleton.ply": result.skeleton_ply,
-                                            "medial.json": summary})
-    except OSError as exc:
-        _error(f"cannot write outputs to {args.out}: {exc}")
-        return EXIT_FAILURE
-    for path in written:
-        print(path)
-    return EXIT_OK
+    return _write_and_list(args.out, {"skeleton.ply": result.skeleton_ply,
+                                      "medial.json": summary})
 
 
 def _read_inputs(args: argparse.Namespace):  # type: ignore[no-untyped-def]
