@@ -163,6 +163,13 @@ def _reconstruct(rt: Runtime, job_id: str) -> None:
             jlog.warning("soft time limit exceeded")
             _fail(rt, job_id, "time_limit_exceeded", "The job exceeded its time limit.")
             return
+        if _caused_by(exc, ImportError):
+            # A native module failed to load in this pool process (seen once with
+            # pymeshlab: "initialization failed"); every later job here would fail
+            # with "type ... is already registered". Leave the process: the pool
+            # replaces it and the message is re-delivered (bounded by MAX_WORKER_LOSSES).
+            jlog.error("a module failed to import in this process; exiting: %s", exc.message)
+            os._exit(70)
         jlog.info("job failed: %s", exc.message, extra={"code": exc.code})
         _fail(rt, job_id, exc.code, exc.message)
     except SoftTimeLimitExceeded:
