@@ -124,6 +124,10 @@ def thickness_histogram(radii: np.ndarray, n_bins: int = 10) -> dict[str, list[f
     thickness = 2.0 * np.asarray(radii, dtype=np.float64)
     if thickness.size == 0:
         return {"edges_mm": [], "counts": []}
-    counts, edges = np.histogram(thickness, bins=n_bins)
+    lo, hi = float(thickness.min()), float(thickness.max())
+    # numpy refuses bins narrower than float spacing (all radii equal to ~1e-15, e.g. an
+    # exact torus): widen such a range to a relative 1e-6
+    hi = max(hi, lo + 1e-6 * max(abs(lo), 1.0))
+    counts, edges = np.histogram(thickness, bins=n_bins, range=(lo, hi))
     return {"edges_mm": [float(e) for e in edges], "counts": [int(c) for c in counts]}
 

@@ -37,13 +37,17 @@ class Label(IntEnum):
 
 def classify(
     points: np.ndarray, centers: np.ndarray, radii: np.ndarray, *, contact_mm: float,
-    link_mm: float,
+    link_mm: float, tree: tuple | None = None,
 ) -> np.ndarray:
-    """(k,) int8 labels of balls (centres (k,3), radii (k,)) against samples (n,3), mm."""
+    """(k,) int8 labels of balls (centres (k,3), radii (k,)) against samples (n,3), mm.
+
+    tree : :func:`.kdtree.build_tree` of ``points`` if the caller has it (built here if not).
+    """
     pts = np.ascontiguousarray(points, dtype=np.float64)
     if len(centers) == 0:
         return np.zeros(0, np.int8)
-    tree = build_tree(pts)
+    if tree is None:
+        tree = build_tree(pts)
     return _classify(tree, pts, np.ascontiguousarray(centers, dtype=np.float64),
                      np.ascontiguousarray(radii, dtype=np.float64), float(contact_mm),
                      float(link_mm) ** 2, CLASSIFY_RING_MEAN_LENGTH)

@@ -21,6 +21,7 @@ from ..progress import ProgressFn, guard
 from ..tolerances import (
     CLASSIFY_CONTACT_EDGE_FRACTION,
     CLASSIFY_LINK_EDGE_FRACTION,
+    MAT_IMPORTANCE_CAP_EDGE_FRACTION,
     MAT_MIN_RADIUS_EDGE_FRACTION,
     MAT_MIN_SEPARATION_DEG,
     MEDIAL_MERGE_EDGE_FRACTION,
@@ -29,9 +30,10 @@ from ..tolerances import (
 )
 from .axis import MedialAxis, thickness_histogram
 from .classify import Label, classify
+from .kdtree import build_tree
 from .medial_mesh import medial_faces, merge_close, smooth
 from .regularise import regularise
-from .shrinking_ball import BallResult, shrinking_ball
+from .shrinking_ball import BallResult, check_oriented_points, shrinking_ball
 from .voronoi_poles import voronoi_poles
 
 __all__ = ["MatMethod", "MedialResult", "medial_axis", "compute_balls", "median_edge_mm"]
@@ -43,11 +45,12 @@ class MedialResult:
     report: dict[str, Any] = field(default_factory=dict)
 
 
-def compute_balls(points: np.ndarray, normals: np.ndarray, method: MatMethod) -> BallResult:
-    """One ball per oriented sample by ``method``."""
+def compute_balls(points: np.ndarray, normals: np.ndarray, method: MatMethod, *,
+                  tree: tuple | None = None) -> BallResult:
+    """One ball per oriented sample by ``method`` (``tree``: the samples' kd-tree, if built)."""
     if MatMethod(method) is MatMethod.VORONOI_POLES:
         return voronoi_poles(points, normals)
-    return shrinking_ball(points, normals)
+    return shrinking_ball(points, normals, tree=tree)
 
 
 def medial_axis(
@@ -73,11 +76,16 @@ def medial_axis(
     edge = median_edge_mm(mesh)
     progress("balls", 0.0)
     t0 = time.perf_counter()
-    balls = compute_balls(points, normals, MatMethod(method))
+    # one kd-tree of the samples for the balls, the importance test and the labels
+    # (built after the samples are validated: NaN coordinates raise InvalidInput)
+    tree = build_tree(check_oriented_points(points, normals)[0])
+    balls = compute_balls(points, normals, MatMethod(method), tree=tree)
     seconds_balls = time.perf_counter() - t0
     progress("regularise", 0.6)
     reg = regularise(points, balls, min_separation_deg=min_separation_deg,
-                     min_radius_mm=MAT_MIN_RADIUS_EDGE_FRACTION * edge)
+                     min_radius_mm=MAT_MIN_RADIUS_EDGE_FRACTION * edge, faces=mesh.faces,
+                     importance_cap_mm=MAT_IMPORTANCE_CAP_EDGE_FRACTION * edge,
+                     contact_mm=CLASSIFY_CONTACT_EDGE_FRACTION * edge, tree=tree)
     progress("medial mesh", 0.7)
     kept = np.flatnonzero(reg.keep)
     if len(kept) == 0:
@@ -92,7 +100,7 @@ def medial_axis(
     feature = np.stack([points[source], points[balls.feature_index[source]]], axis=1)
     progress("classify", 0.85)
     labels = classify(points, centers, radii, contact_mm=CLASSIFY_CONTACT_EDGE_FRACTION * edge,
-                      link_mm=CLASSIFY_LINK_EDGE_FRACTION * edge)
+                      link_mm=CLASSIFY_LINK_EDGE_FRACTION * edge, tree=tree)
     axis = MedialAxis(centers=centers, radii=radii, feature_points=feature,
                       source_index=source, faces=mfaces, labels=labels)
     report = _report(axis, balls, reg.removed, reg.params, edge, method, len(kept))

@@ -6,22 +6,25 @@ This tree is built once in compiled code (median split on the widest axis,
 quickselect, leaves of :data:`LEAF_SIZE` points) and queried from ``prange``
 loops: :func:`nearest_within` (nearest point to a query within a radius,
 excluding up to two indices and points coincident with a third one) and
-:func:`count_within` / :func:`gather_within` (all points within a radius).
+:func:`gather_within` (all points within a radius).
 
-The tree is a tuple of arrays so it passes straight into jitted functions:
+The tree is a tuple of four arrays so it passes straight into jitted functions:
 ``(points in tree order (n,3) f8, perm (n,) i8 (tree order → input index),
-lo (m,) i8, hi (m,) i8, left (m,) i8,
-right (m,) i8, box_min (m,3) f8, box_max (m,3) f8, disk_centre (m,3) f8,
-disk_normal (m,3) f8, disk_half_thickness (m,) f8, disk_radius (m,) f8)``;
+inode (m,4) i8 [lo, hi, left, right], fnode (m,16) f8 [box_min(3), box_max(3),
+disk_centre(3), disk_normal(3), disk_half_thickness, disk_radius, 0, 0])``;
 node 0 is the root, ``left == -1`` marks a leaf holding ``points[lo:hi]``
-(input indices ``perm[lo:hi]``); storing the points in tree order keeps a
-leaf's points in one cache line run, which made queries ~5x faster.
+(input indices ``perm[lo:hi]``). A node's bounds are one 128-byte row: a
+query touches two cache lines per node instead of eight separate arrays
+(measured ~1.5x on the shrinking ball), and storing the points in tree order
+keeps a leaf's points in one run (~5x over input order).
 
 Surface samples make leaves thin, nearly planar patches. Besides its
-axis-aligned box every small node stores the thickened disk (centroid, PCA normal,
-half-thickness, radius) holding its points; the distance bound to that disk is
-much tighter for a ball tangent to a curved surface along a curve (the torus
-core's balls touch a whole circle), where box bounds visit ~4x more leaves.
+axis-aligned box every small node stores the thickened disk (centroid,
+normal of least variance, half-thickness, radius) holding its points; the
+distance bound to that disk is much tighter for a ball tangent to a curved
+surface along a curve (the torus core's balls touch a whole circle), where box
+bounds visit ~4x more nodes. The disk normal comes from a closed-form 3x3
+eigen-solve (any normal gives a valid bound; LAPACK per node cost 1.7 s at 1M).
 """
 
 from __future__ import annotations
@@ -31,12 +34,14 @@ import numpy as np
 
 __all__ = ["LEAF_SIZE", "build_tree", "nearest_within", "gather_within"]
 
-#: Points per leaf; 8–16 is fastest for 3-D nearest-neighbour queries.
-LEAF_SIZE = 12
+#: Points per leaf (8–32 measured within 10 % of each other at 1M torus samples; 16 best).
+LEAF_SIZE = 16
 #: Nodes with at most this many points also store a bounding disk (small patches
 #: of a smooth surface are nearly planar; larger ones gain nothing from it).
-DISK_MAX_POINTS = 200
+DISK_MAX_POINTS = 400
 _STACK = 128
+# fnode columns
+_BMIN, _BMAX, _DC, _DN, _DH, _DR = 0, 3, 6, 9, 12, 13
 
 
 def build_tree(points: np.ndarray) -> tuple:
@@ -44,9 +49,10 @@ def build_tree(points: np.ndarray) -> tuple:
     pts = np.ascontiguousarray(points, dtype=np.float64).copy()
     n = len(pts)
     max_nodes = max(1, 2 * (n // max(1, LEAF_SIZE // 2)) + 2)
-    built = _build(pts, max_nodes)
-    ordered = np.ascontiguousarray(pts[built[0]])
-    return (ordered, *built, *_leaf_disks(pts, *built[:4]))
+    perm, inode, fnode = _build(pts, max_nodes)
+    ordered = np.ascontiguousarray(pts[perm])
+    _node_disks(ordered, inode, fnode)
+    return (ordered, perm, inode, fnode)
 
 
 @nb.njit(cache=True)
@@ -80,102 +86,160 @@ def _select(perm: np.ndarray, pts: np.ndarray, lo: int, hi: int, k: int, axis: i
 def _build(pts: np.ndarray, max_nodes: int) -> tuple:
     n = pts.shape[0]
     perm = np.arange(n)
-    lo = np.zeros(max_nodes, np.int64)
-    hi = np.zeros(max_nodes, np.int64)
-    left = -np.ones(max_nodes, np.int64)
-    right = -np.ones(max_nodes, np.int64)
-    box_min = np.zeros((max_nodes, 3))
-    box_max = np.zeros((max_nodes, 3))
+    inode = np.full((max_nodes, 4), -1, np.int64)
+    fnode = np.zeros((max_nodes, 16))
     stack = np.zeros(_STACK, np.int64)
-    lo[0], hi[0] = 0, n
+    inode[0, 0], inode[0, 1] = 0, n
     n_nodes, top = 1, 1
     stack[0] = 0
     while top > 0:
         top -= 1
         node = stack[top]
-        a, b = lo[node], hi[node]
+        a, b = inode[node, 0], inode[node, 1]
         for d in range(3):
-            box_min[node, d] = np.inf
-            box_max[node, d] = -np.inf
+            fnode[node, _BMIN + d] = np.inf
+            fnode[node, _BMAX + d] = -np.inf
         for i in range(a, b):
             for d in range(3):
                 v = pts[perm[i], d]
-                box_min[node, d] = min(box_min[node, d], v)
-                box_max[node, d] = max(box_max[node, d], v)
+                fnode[node, _BMIN + d] = min(fnode[node, _BMIN + d], v)
+                fnode[node, _BMAX + d] = max(fnode[node, _BMAX + d], v)
+        fnode[node, _DH] = np.inf
         if b - a <= LEAF_SIZE:
             continue
         axis = 0
         for d in range(1, 3):
-            if box_max[node, d] - box_min[node, d] > box_max[node, axis] - box_min[node, axis]:
+            if (fnode[node, _BMAX + d] - fnode[node, _BMIN + d]
+                    > fnode[node, _BMAX + axis] - fnode[node, _BMIN + axis]):
                 axis = d
         mid = (a + b) // 2
         _select(perm, pts, a, b, mid, axis)
-        lo[n_nodes], hi[n_nodes] = a, mid
-        lo[n_nodes + 1], hi[n_nodes + 1] = mid, b
+        inode[n_nodes, 0], inode[n_nodes, 1] = a, mid
+        inode[n_nodes + 1, 0], inode[n_nodes + 1, 1] = mid, b
         stack[top] = n_nodes
         stack[top + 1] = n_nodes + 1
         top += 2
-        left[node], right[node] = n_nodes, n_nodes + 1
+        inode[node, 2], inode[node, 3] = n_nodes, n_nodes + 1
         n_nodes += 2
-    return (perm, lo[:n_nodes].copy(), hi[:n_nodes].copy(), left[:n_nodes].copy(),
-            right[:n_nodes].copy(), box_min[:n_nodes].copy(), box_max[:n_nodes].copy())
+    return perm, inode[:n_nodes].copy(), fnode[:n_nodes].copy()
 
 
 @nb.njit(cache=True, parallel=True)
-def _leaf_disks(pts: np.ndarray, perm: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                left: np.ndarray) -> tuple:
-    m = len(lo)
-    centre = np.zeros((m, 3))
-    normal = np.zeros((m, 3))
-    half = np.full(m, np.inf)
-    radius = np.full(m, np.inf)
-    for node in nb.prange(m):
-        if hi[node] - lo[node] > DISK_MAX_POINTS or hi[node] - lo[node] < 3:
+def _node_disks(pts: np.ndarray, inode: np.ndarray, fnode: np.ndarray) -> None:
+    """Fill the disk columns of every node of 3..DISK_MAX_POINTS (tree-ordered) points."""
+    for node in nb.prange(len(inode)):
+        a, b = inode[node, 0], inode[node, 1]
+        if b - a > DISK_MAX_POINTS or b - a < 3:
             continue
-        a, b = lo[node], hi[node]
-        cen = np.zeros(3)
+        c0 = c1 = c2 = 0.0
         for i in range(a, b):
-            cen += pts[perm[i]]
-        cen /= b - a
-        cov = np.zeros((3, 3))
+            c0 += pts[i, 0]
+            c1 += pts[i, 1]
+            c2 += pts[i, 2]
+        c0 /= b - a
+        c1 /= b - a
+        c2 /= b - a
+        xx = xy = xz = yy = yz = zz = 0.0
         for i in range(a, b):
-            d = pts[perm[i]] - cen
-            cov += np.outer(d, d)
-        _, vecs = np.linalg.eigh(cov)
-        nrm = vecs[:, 0].copy()
-        h, r = 0.0, 0.0
+            d0, d1, d2 = pts[i, 0] - c0, pts[i, 1] - c1, pts[i, 2] - c2
+            xx += d0 * d0
+            xy += d0 * d1
+            xz += d0 * d2
+            yy += d1 * d1
+            yz += d1 * d2
+            zz += d2 * d2
+        n0, n1, n2 = _least_eigenvector(xx, xy, xz, yy, yz, zz)
+        h, r2 = 0.0, 0.0
         for i in range(a, b):
-            d = pts[perm[i]] - cen
-            h = max(h, abs(d[0] * nrm[0] + d[1] * nrm[1] + d[2] * nrm[2]))
-            r = max(r, np.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2))
-        centre[node], normal[node], half[node], radius[node] = cen, nrm, h, r
-    return centre, normal, half, radius
+            d0, d1, d2 = pts[i, 0] - c0, pts[i, 1] - c1, pts[i, 2] - c2
+            h = max(h, abs(d0 * n0 + d1 * n1 + d2 * n2))
+            r2 = max(r2, d0 * d0 + d1 * d1 + d2 * d2)
+        fnode[node, _DC], fnode[node, _DC + 1], fnode[node, _DC + 2] = c0, c1, c2
+        fnode[node, _DN], fnode[node, _DN + 1], fnode[node, _DN + 2] = n0, n1, n2
+        fnode[node, _DH] = h
+        fnode[node, _DR] = np.sqrt(r2)
+
+
+@nb.njit(cache=True)
+def _least_eigenvector(xx: float, xy: float, xz: float, yy: float, yz: float,
+                       zz: float) -> tuple:
+    """Unit eigenvector of the smallest eigenvalue of a symmetric 3x3 matrix
+    (trigonometric eigenvalues, then the longest cross product of two rows of
+    A - λI); falls back to the axis of least variance when degenerate."""
+    p1 = xy * xy + xz * xz + yz * yz
+    q = (xx + yy + zz) / 3.0
+    p2 = (xx - q) ** 2 + (yy - q) ** 2 + (zz - q) ** 2 + 2.0 * p1
+    p = np.sqrt(p2 / 6.0)
+    lam = q
+    if p > 0.0:
+        b00, b11, b22 = (xx - q) / p, (yy - q) / p, (zz - q) / p
+        b01, b02, b12 = xy / p, xz / p, yz / p
+        det = (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02)
+               + b02 * (b01 * b12 - b11 * b02))
+        half = min(1.0, max(-1.0, det / 2.0))
+        phi = np.arccos(half) / 3.0
+        lam = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    r0 = (xx - lam, xy, xz)
+    r1 = (xy, yy - lam, yz)
+    r2 = (xz, yz, zz - lam)
+    best0 = best1 = best2 = 0.0
+    best = -1.0
+    for u, v in ((r0, r1), (r0, r2), (r1, r2)):
+        e0 = u[1] * v[2] - u[2] * v[1]
+        e1 = u[2] * v[0] - u[0] * v[2]
+        e2 = u[0] * v[1] - u[1] * v[0]
+        s = e0 * e0 + e1 * e1 + e2 * e2
+        if s > best:
+            best, best0, best1, best2 = s, e0, e1, e2
+    if best <= 1e-300:
+        if xx <= yy and xx <= zz:
+            return 1.0, 0.0, 0.0
+        if yy <= zz:
+            return 0.0, 1.0, 0.0
+        return 0.0, 0.0, 1.0
+    s = np.sqrt(best)
+    return best0 / s, best1 / s, best2 / s
 
 
 @nb.njit(cache=True, inline="always")
-def _disk_dist2(q: np.ndarray, centre: np.ndarray, normal: np.ndarray, half: np.ndarray,
-                radius: np.ndarray, node: int) -> float:
-    """Lower bound of the squared distance from q to the leaf's points (0 if unknown)."""
-    if not np.isfinite(half[node]):
-        return 0.0
-    d0, d1, d2 = q[0] - centre[node, 0], q[1] - centre[node, 1], q[2] - centre[node, 2]
-    a = d0 * normal[node, 0] + d1 * normal[node, 1] + d2 * normal[node, 2]
-    lat2 = d0 * d0 + d1 * d1 + d2 * d2 - a * a
-    hn = max(0.0, abs(a) - half[node])
-    lat = max(0.0, np.sqrt(max(lat2, 0.0)) - radius[node])
-    return hn * hn + lat * lat
-
-
-@nb.njit(cache=True, inline="always")
-def _box_dist2(q: np.ndarray, bmin: np.ndarray, bmax: np.ndarray, node: int) -> float:
+def box_dist2(q0: float, q1: float, q2: float, fnode: np.ndarray, node: int) -> float:
+    """Squared distance from (q0, q1, q2) to the node's box (0 inside)."""
     s = 0.0
-    for d in range(3):
-        v = q[d]
-        if v < bmin[node, d]:
-            s += (bmin[node, d] - v) ** 2
-        elif v > bmax[node, d]:
-            s += (v - bmax[node, d]) ** 2
+    v = fnode[node, 0] - q0
+    if v > 0.0:
+        s += v * v
+    v = q0 - fnode[node, 3]
+    if v > 0.0:
+        s += v * v
+    v = fnode[node, 1] - q1
+    if v > 0.0:
+        s += v * v
+    v = q1 - fnode[node, 4]
+    if v > 0.0:
+        s += v * v
+    v = fnode[node, 2] - q2
+    if v > 0.0:
+        s += v * v
+    v = q2 - fnode[node, 5]
+    if v > 0.0:
+        s += v * v
     return s
+
+
+@nb.njit(cache=True, inline="always")
+def disk_dist2(q0: float, q1: float, q2: float, fnode: np.ndarray, node: int) -> float:
+    """Lower bound of the squared distance from q to the node's points (0 if no disk)."""
+    h = fnode[node, _DH]
+    if h == np.inf:
+        return 0.0
+    d0 = q0 - fnode[node, _DC]
+    d1 = q1 - fnode[node, _DC + 1]
+    d2 = q2 - fnode[node, _DC + 2]
+    a = d0 * fnode[node, _DN] + d1 * fnode[node, _DN + 1] + d2 * fnode[node, _DN + 2]
+    lat2 = d0 * d0 + d1 * d1 + d2 * d2 - a * a
+    hn = max(0.0, abs(a) - h)
+    lat = max(0.0, np.sqrt(max(lat2, 0.0)) - fnode[node, _DR])
+    return hn * hn + lat * lat
 
 
 @nb.njit(cache=True)
@@ -186,7 +250,8 @@ def nearest_within(tree: tuple, q: np.ndarray, radius2: float, skip_a: int, skip
     Points ``skip_a``/``skip_b`` and points within sqrt(``coincident2``) of
     ``origin`` are ignored. Returns ``(-1, radius2)`` if there is none.
     """
-    pts, perm, lo, hi, left, right, bmin, bmax, dc, dn, dh, dr = tree
+    pts, perm, inode, fnode = tree
+    q0, q1, q2 = q[0], q[1], q[2]
     best, best_d2 = -1, radius2
     stack = np.empty(_STACK, np.int64)
     stack[0] = 0
@@ -194,27 +259,25 @@ def nearest_within(tree: tuple, q: np.ndarray, radius2: float, skip_a: int, skip
     while top > 0:
         top -= 1
         node = stack[top]
-        if _box_dist2(q, bmin, bmax, node) >= best_d2:
+        if box_dist2(q0, q1, q2, fnode, node) >= best_d2:
             continue
-        if left[node] < 0:
-            if _disk_dist2(q, dc, dn, dh, dr, node) >= best_d2:
+        if inode[node, 2] < 0:
+            if disk_dist2(q0, q1, q2, fnode, node) >= best_d2:
                 continue
-            for i in range(lo[node], hi[node]):
+            for i in range(inode[node, 0], inode[node, 1]):
                 j = perm[i]
                 if j == skip_a or j == skip_b:
                     continue
-                d2 = 0.0
+                d2 = (pts[i, 0] - q0) ** 2 + (pts[i, 1] - q1) ** 2 + (pts[i, 2] - q2) ** 2
                 o2 = 0.0
                 for d in range(3):
-                    d2 += (pts[i, d] - q[d]) ** 2
                     o2 += (pts[i, d] - origin[d]) ** 2
                 if d2 < best_d2 and o2 > coincident2:
                     best, best_d2 = j, d2
             continue
-        a, b = left[node], right[node]
-        da, db = _box_dist2(q, bmin, bmax, a), _box_dist2(q, bmin, bmax, b)
-        if da < db:  # push the farther child first so the nearer is searched first
-            stack[top] = b
+        a, b = inode[node, 2], inode[node, 3]
+        if box_dist2(q0, q1, q2, fnode, a) < box_dist2(q0, q1, q2, fnode, b):
+            stack[top] = b  # the farther child first, so the nearer is searched first
             stack[top + 1] = a
         else:
             stack[top] = a
@@ -229,29 +292,27 @@ def gather_within(tree: tuple, q: np.ndarray, radius2: float, out: np.ndarray) -
 
     At most ``len(out)`` are written; the count returned may exceed it.
     """
-    pts, perm, lo, hi, left, right, bmin, bmax, dc, dn, dh, dr = tree
+    pts, perm, inode, fnode = tree
+    q0, q1, q2 = q[0], q[1], q[2]
     stack = np.empty(_STACK, np.int64)
     stack[0] = 0
     top, count = 1, 0
     while top > 0:
         top -= 1
         node = stack[top]
-        if _box_dist2(q, bmin, bmax, node) > radius2:
+        if box_dist2(q0, q1, q2, fnode, node) > radius2:
             continue
-        if left[node] < 0:
-            if _disk_dist2(q, dc, dn, dh, dr, node) > radius2:
+        if inode[node, 2] < 0:
+            if disk_dist2(q0, q1, q2, fnode, node) > radius2:
                 continue
-            for i in range(lo[node], hi[node]):
-                j = perm[i]
-                d2 = 0.0
-                for d in range(3):
-                    d2 += (pts[i, d] - q[d]) ** 2
+            for i in range(inode[node, 0], inode[node, 1]):
+                d2 = (pts[i, 0] - q0) ** 2 + (pts[i, 1] - q1) ** 2 + (pts[i, 2] - q2) ** 2
                 if d2 <= radius2:
                     if count < len(out):
-                        out[count] = j
+                        out[count] = perm[i]
                     count += 1
             continue
-        stack[top] = left[node]
-        stack[top + 1] = right[node]
+        stack[top] = inode[node, 2]
+        stack[top + 1] = inode[node, 3]
         top += 2
     return count

@@ -16,9 +16,11 @@ thesis chapter builds the medial surface the same way). Then:
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
 from ..tolerances import MEDIAL_MAX_EDGE_FACTOR, MEDIAL_MIN_FACE_AREA_FRACTION
+from .unique import unique_int_rows
 
 __all__ = ["medial_faces", "merge_close", "smooth"]
 
@@ -30,18 +32,42 @@ def medial_faces(
 
     input_faces : (m, 3) int; input_vertices, centers : (n, 3); keep : (n,) bool.
     """
-    faces = np.asarray(input_faces, dtype=np.int64)
-    faces = faces[keep[faces].all(axis=1)]
+    faces = np.ascontiguousarray(input_faces, dtype=np.int64)
     if len(faces) == 0:
         return np.zeros((0, 3), np.int64)
-    src = input_vertices[faces]
-    med = centers[faces]
-    src_edge = _max_edge(src)
-    med_edge = _max_edge(med)
-    area = 0.5 * np.linalg.norm(np.cross(med[:, 1] - med[:, 0], med[:, 2] - med[:, 0]), axis=1)
-    ok = (med_edge <= MEDIAL_MAX_EDGE_FACTOR * src_edge) & (
-        area > MEDIAL_MIN_FACE_AREA_FRACTION * src_edge**2)
+    ok = _face_ok(faces, np.ascontiguousarray(input_vertices, dtype=np.float64),
+                  np.ascontiguousarray(centers, dtype=np.float64), np.asarray(keep, np.bool_),
+                  MEDIAL_MAX_EDGE_FACTOR, MEDIAL_MIN_FACE_AREA_FRACTION)
     return faces[ok]
+
+
+@nb.njit(parallel=True, cache=True)
+def _face_ok(faces: np.ndarray, vertices: np.ndarray, centers: np.ndarray, keep: np.ndarray,
+             max_edge_factor: float, min_area_fraction: float) -> np.ndarray:
+    """Per face: all three balls kept, the medial face's longest edge at most
+    ``max_edge_factor`` × the input face's, and its area above ``min_area_fraction``
+    × (input longest edge)² (one fused pass; the numpy version took 2.5 s at 2M faces)."""
+    out = np.zeros(len(faces), np.bool_)
+    for f in nb.prange(len(faces)):
+        a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+        if not (keep[a] and keep[b] and keep[c]):
+            continue
+        src = max(_dist(vertices, a, b), _dist(vertices, b, c), _dist(vertices, c, a))
+        med = max(_dist(centers, a, b), _dist(centers, b, c), _dist(centers, c, a))
+        u0, u1, u2 = centers[b, 0] - centers[a, 0], centers[b, 1] - centers[a, 1], \
+            centers[b, 2] - centers[a, 2]
+        v0, v1, v2 = centers[c, 0] - centers[a, 0], centers[c, 1] - centers[a, 1], \
+            centers[c, 2] - centers[a, 2]
+        x0, x1, x2 = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
+        area = 0.5 * np.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+        out[f] = med <= max_edge_factor * src and area > min_area_fraction * src * src
+    return out
+
+
+@nb.njit(cache=True, inline="always")
+def _dist(x: np.ndarray, i: int, j: int) -> float:
+    return np.sqrt((x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2
+                   + (x[i, 2] - x[j, 2]) ** 2)
 
 
 def merge_close(
@@ -55,8 +81,7 @@ def merge_close(
     if len(centers) == 0 or merge_mm <= 0:
         return centers, radii, np.arange(len(centers)), faces
     cell = np.floor((centers - centers.min(axis=0)) / merge_mm).astype(np.int64)
-    _, group, counts = np.unique(cell, axis=0, return_inverse=True, return_counts=True)
-    group = group.ravel()
+    _, _, group, counts = unique_int_rows(cell)
     k = len(counts)
     mean_c = np.zeros((k, 3))
     np.add.at(mean_c, group, centers)
@@ -72,7 +97,7 @@ def merge_close(
         f = new_faces
         distinct = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
         f = f[distinct]
-        _, uniq = np.unique(np.sort(f, axis=1), axis=0, return_index=True)
+        _, uniq, _, _ = unique_int_rows(np.sort(f, axis=1))
         new_faces = f[np.sort(uniq)]
     return mean_c, mean_r, rep, new_faces
 
@@ -84,7 +109,7 @@ def smooth(centers: np.ndarray, faces: np.ndarray, iterations: int,
     if iterations <= 0 or len(faces) == 0:
         return out
     edges = np.vstack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    edges = np.unique(np.sort(edges, axis=1), axis=0)
+    edges = unique_int_rows(np.sort(edges, axis=1))[0]
     i, j = np.r_[edges[:, 0], edges[:, 1]], np.r_[edges[:, 1], edges[:, 0]]
     degree = np.bincount(i, minlength=len(out)).astype(np.float64)
     has = degree > 0
@@ -93,8 +118,3 @@ def smooth(centers: np.ndarray, faces: np.ndarray, iterations: int,
         np.add.at(acc, i, out[j])
         out[has] += weight * (acc[has] / degree[has, None] - out[has])
     return out
-
-
-def _max_edge(tri: np.ndarray) -> np.ndarray:
-    return np.max(np.stack([np.linalg.norm(tri[:, a] - tri[:, b], axis=1)
-                            for a, b in ((0, 1), (1, 2), (2, 0))]), axis=0)

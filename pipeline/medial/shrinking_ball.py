@@ -12,12 +12,20 @@ would shrink to a separation angle ∠(p - c, q - c) below ``denoise_preserve_de
 while its radius still exceeds |p - q|, the previous ball is kept. This stops
 tiny bumps of a faceted surface from pulling the ball into the surface.
 
-Speed (DESIGN §5): the nearest-neighbour queries use the compiled kd-tree of
-:mod:`pipeline.medial.kdtree`, points are processed in parallel (``prange``),
-and a first pass over every ``warm_stride``-th point gives each remaining
-point a warm-start radius (``WARM_START_FACTOR`` × the radius of its nearest
-first-pass point); a warm start whose first ball is already empty is redone
-from the cold radius, so the warm start never changes the answer's nature.
+Speed (DESIGN §5; profile in ``docs/benchmarks.md``): the queries walk the
+compiled kd-tree of :mod:`pipeline.medial.kdtree` and are processed *in the
+tree's order* (a spatially sorted order: consecutive balls visit the same
+nodes, so they stay in cache — 3x at 1M torus samples over input order), in
+chunks dealt round-robin to the threads (both cores get near and far parts).
+Warm start, in levels: every ``warm_stride``-th point in tree order is solved
+first (itself warm-started from every ``warm_stride``²-th …, down to at most
+``MAT_COLD_MAX_POINTS`` cold ones); every other point starts from
+``MAT_WARM_START_FACTOR`` × the larger radius of the two solved points that
+bracket it in tree order (its spatial neighbours — no nearest-seed search). A
+start whose first ball is already empty is redone from ``MAT_REGROW_FACTOR``
+times that radius (up to the cold radius), so the warm start never changes the
+answer: balls tangent at p are nested, and a non-empty start ball contains the
+maximal one.
 """
 
 from __future__ import annotations
@@ -33,10 +41,11 @@ from ..tolerances import (
     MAT_COLD_MAX_POINTS,
     MAT_CONVERGENCE_FRACTION,
     MAT_DENOISE_PRESERVE_DEG,
+    MAT_REGROW_FACTOR,
     MAT_WARM_START_FACTOR,
     MAT_WARM_STRIDE,
 )
-from .kdtree import _box_dist2, _disk_dist2, build_tree, nearest_within
+from .kdtree import box_dist2, build_tree, disk_dist2
 
 __all__ = ["BallResult", "shrinking_ball", "check_oriented_points"]
 
@@ -49,7 +58,8 @@ class BallResult:
     radii : (n,) float64, mm.
     feature_index : (n,) int64, index of the second feature point (the first is
         the point itself); -1 where no ball was found (``valid`` is False).
-    n_cold_restarts : warm starts that had to be redone from the cold radius.
+    n_cold_restarts : start balls that were already empty and were regrown (by
+        ``MAT_REGROW_FACTOR``, up to the cold radius) and searched again.
     """
 
     centers: np.ndarray
@@ -88,6 +98,7 @@ def shrinking_ball(
     denoise_preserve_deg: float = MAT_DENOISE_PRESERVE_DEG,
     warm_stride: int = MAT_WARM_STRIDE,
     initial_radius_mm: float | None = None,
+    tree: tuple | None = None,
 ) -> BallResult:
     """Inner medial balls of an oriented point sample.
 
@@ -96,9 +107,10 @@ def shrinking_ball(
     points : (n, 3) float, mm — samples of a closed surface (e.g. prepared vertices).
     normals : (n, 3) float — outward normals (normalised here).
     denoise_preserve_deg : masbcpp's "denoise preserve" angle; 0 disables it.
-    warm_stride : every ``warm_stride``-th point is solved first from the cold
-        radius; 1 disables the warm start.
+    warm_stride : every ``warm_stride``-th point in kd-tree order is solved first
+        (recursively, down to ``MAT_COLD_MAX_POINTS`` cold ones); 1 disables the warm start.
     initial_radius_mm : the cold start radius; default the bbox diagonal.
+    tree : :func:`.kdtree.build_tree` of ``points`` if the caller has it (built here if not).
 
     Raises
     ------
@@ -108,154 +120,164 @@ def shrinking_ball(
     pts, nrm = check_oriented_points(points, normals)
     diag = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
     r_cold = float(initial_radius_mm or diag)
-    inward = -nrm
-    tree = build_tree(pts)
+    if tree is None:
+        tree = build_tree(pts)
+    perm = tree[1]
+    inward = np.ascontiguousarray(-nrm[perm])  # in tree order, like the tree's points
     sin_half = float(np.sin(np.radians(denoise_preserve_deg) / 2.0))
     coincident2 = (MAT_COINCIDENT_FRACTION * diag) ** 2
-    solve = _Solver(tree, pts, inward, r_cold, sin_half, coincident2)
-    radii, feature, restarts = solve(np.arange(len(pts)), max(1, int(warm_stride)))
-    centers = pts + inward * radii[:, None]
+    r_tree, q_tree, restarts = _solve_levels(tree, inward, r_cold, sin_half, coincident2,
+                                             max(1, int(warm_stride)))
+    radii = np.empty(len(pts))
+    radii[perm] = r_tree
+    feature = np.full(len(pts), -1, np.int64)
+    feature[perm] = np.where(q_tree >= 0, perm[np.maximum(q_tree, 0)], -1)
+    centers = pts - nrm * radii[:, None]
     return BallResult(centers=centers, radii=radii, feature_index=feature,
                       n_cold_restarts=restarts)
 
 
-class _Solver:
-    """Multi-level warm start: every ``stride``-th point is solved first (recursively,
-    itself warm-started from a sparser level, down to ``MAT_COLD_MAX_POINTS`` cold
-    ones); the others start from ``MAT_WARM_START_FACTOR`` × their nearest solved
-    point's radius. A cold start from the bbox diagonal visits much of the tree,
-    so keeping the cold level small keeps the whole search near-linear."""
-
-    def __init__(self, tree: tuple, pts: np.ndarray, inward: np.ndarray, r_cold: float,
-                 sin_half: float, coincident2: float) -> None:
-        self.tree, self.pts, self.inward, self.r_cold = tree, pts, inward, r_cold
-        self.sin_half, self.coincident2 = sin_half, coincident2
-
-    def cold(self, which: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        r, q, _ = _shrink(self.tree, self.pts, which, self.inward,
-                          np.full(len(which), self.r_cold), self.r_cold, self.sin_half,
-                          self.coincident2)
-        return r, q
-
-    def __call__(self, which: np.ndarray, stride: int) -> tuple[np.ndarray, np.ndarray, int]:
-        if stride <= 1 or len(which) <= MAT_COLD_MAX_POINTS:
-            r, q = self.cold(which)
-            return r, q, 0
-        is_seed = np.zeros(len(which), dtype=bool)
-        is_seed[::stride] = True
-        r_seed, q_seed, restarts = self(which[is_seed], stride)
-        ok = q_seed >= 0
-        if not ok.any():  # nothing to warm-start from
-            r, q = self.cold(which)
-            return r, q, restarts
-        rest = which[~is_seed]
-        seed_tree = build_tree(self.pts[which[is_seed][ok]])
-        seed_r = r_seed[ok][_nearest_seed(seed_tree, self.pts[rest])]
-        start = np.minimum(self.r_cold, MAT_WARM_START_FACTOR * seed_r)
-        r_rest, q_rest, empty = _shrink(self.tree, self.pts, rest, self.inward, start,
-                                        self.r_cold, self.sin_half, self.coincident2)
-        if empty.any():
-            r_rest[empty], q_rest[empty] = self.cold(rest[empty])
-        radii = np.empty(len(which))
-        feature = np.empty(len(which), dtype=np.int64)
-        radii[is_seed], feature[is_seed] = r_seed, q_seed
-        radii[~is_seed], feature[~is_seed] = r_rest, q_rest
-        return radii, feature, restarts + int(empty.sum())
+def _solve_levels(tree: tuple, inward: np.ndarray, r_cold: float, sin_half: float,
+                  coincident2: float, stride: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """Radii and feature points (tree positions) of every tree position, coarse to fine."""
+    n = len(inward)
+    step = 1
+    while stride > 1 and -(-n // step) > MAT_COLD_MAX_POINTS:
+        step *= stride
+    radii = np.full(n, np.nan)
+    feature = np.full(n, -1, np.int64)
+    shell = 1.0 - MAT_CONVERGENCE_FRACTION
+    coarse = np.arange(0, n, step)
+    r, q, restarts = _shrink_kernel(tree, coarse, inward, np.full(len(coarse), r_cold), r_cold,
+                                    sin_half, coincident2, shell, MAT_REGROW_FACTOR,
+                                    nb.get_num_threads())
+    radii[coarse], feature[coarse] = r, q
+    while step > 1:
+        finer = step // stride
+        pos = np.arange(0, n, finer)
+        pos = pos[pos % step != 0]
+        below = (pos // step) * step
+        above = np.minimum(below + step, coarse[-1])
+        r_seed = np.fmax(np.where(feature[below] >= 0, radii[below], np.nan),
+                         np.where(feature[above] >= 0, radii[above], np.nan))
+        start = np.where(np.isnan(r_seed), r_cold,
+                         np.minimum(r_cold, MAT_WARM_START_FACTOR * r_seed))
+        r, q, more = _shrink_kernel(tree, pos, inward, start, r_cold, sin_half, coincident2,
+                                    shell, MAT_REGROW_FACTOR, nb.get_num_threads())
+        radii[pos], feature[pos] = r, q
+        restarts += more
+        step = finer
+        coarse = np.arange(0, n, step)
+    return radii, feature, int(restarts)
 
 
-def _shrink(tree: tuple, points: np.ndarray, which: np.ndarray, inward: np.ndarray,
-            r_start: np.ndarray,
-            r_cold: float, sin_half_preserve: float, coincident2: float) -> tuple:
-    """Shrink the balls of points ``which``; returns (radii, feature index, none-found)."""
-    return _shrink_kernel(tree, points, which, inward, r_start, r_cold, sin_half_preserve,
-                          coincident2, 1.0 - MAT_CONVERGENCE_FRACTION)
+#: Queries per chunk of the parallel loop (chunks go round-robin to the threads).
+_CHUNK = 256
 
 
 @nb.njit(parallel=True, cache=True)
-def _shrink_kernel(tree: tuple, points: np.ndarray, which: np.ndarray, inward: np.ndarray,
-                   r_start: np.ndarray, r_cold: float, sin_half_preserve: float,
-                   coincident2: float, shell: float) -> tuple:
-    # Tolerances are arguments, not globals: numba's cache would freeze a global's value.
-    m = len(which)
+def _shrink_kernel(tree: tuple, pos: np.ndarray, inward: np.ndarray, r_start: np.ndarray,
+                   r_cold: float, sin_half_preserve: float, coincident2: float, shell: float,
+                   regrow: float, n_threads: int) -> tuple:
+    """Balls of tree positions ``pos`` (ascending); returns (radii, feature tree
+    position or -1, number of regrown starts). Tolerances are arguments, not
+    globals: numba's cache would freeze a global's value (and ``nb.get_num_threads``
+    inside the kernel would make it uncacheable)."""
+    pts = tree[0]
+    m = len(pos)
     out_r = np.empty(m)
     out_q = np.full(m, -1, np.int64)
-    out_empty = np.zeros(m, np.bool_)
-    for k in nb.prange(m):
-        i = which[k]
-        r, q = _nested_ball(tree, i, points[i], inward[i], r_start[k], sin_half_preserve,
-                            coincident2, shell)
-        out_r[k] = r
-        out_q[k] = q
-        out_empty[k] = q < 0 and r_start[k] < r_cold
-    return out_r, out_q, out_empty
+    n_chunks = (m + _CHUNK - 1) // _CHUNK
+    regrown = np.zeros(n_threads, np.int64)
+    for w in nb.prange(n_threads):
+        stack_node = np.empty(128, np.int64)
+        stack_key = np.empty(128)
+        for chunk in range(w, n_chunks, n_threads):
+            for k in range(chunk * _CHUNK, min(m, (chunk + 1) * _CHUNK)):
+                s = pos[k]
+                r0 = r_start[k]
+                r, q = _nested_ball(tree, s, pts[s, 0], pts[s, 1], pts[s, 2], inward[s, 0],
+                                    inward[s, 1], inward[s, 2], r0, sin_half_preserve,
+                                    coincident2, shell, stack_node, stack_key)
+                while q < 0 and r0 < r_cold:  # the start ball was empty: grow it
+                    r0 = min(r_cold, r0 * regrow)
+                    regrown[w] += 1
+                    r, q = _nested_ball(tree, s, pts[s, 0], pts[s, 1], pts[s, 2],
+                                        inward[s, 0], inward[s, 1], inward[s, 2], r0,
+                                        sin_half_preserve, coincident2, shell, stack_node,
+                                        stack_key)
+                out_r[k] = r
+                out_q[k] = q
+    return out_r, out_q, regrown.sum()
 
 
 @nb.njit(cache=True)
-def _nested_ball(tree: tuple, i: int, p: np.ndarray, nv: np.ndarray, r0: float,
-                 sin_half_preserve: float, coincident2: float, shell: float) -> tuple:
-    """Single-pass nested-ball search for point ``i`` with inward normal ``nv``.
+def _nested_ball(tree: tuple, s: int, p0: float, p1: float, p2: float, n0: float, n1: float,
+                 n2: float, r0: float, sin_half_preserve: float, coincident2: float,
+                 shell: float, stack_node: np.ndarray, stack_key: np.ndarray) -> tuple:
+    """Single-pass nested-ball search for tree position ``s`` (point p, inward normal n).
 
-    Every sample inside the current ball B(p + r nv, r) shrinks it to the ball
+    Every sample inside the current ball B(p + r n, r) shrinks it to the ball
     through p and that sample; later balls are nested in earlier ones, so a
     tree node that misses the current ball can be pruned for good. One tree
     traversal therefore gives the exact (sampled) maximal ball — the loop of
     Ma et al. without re-starting the nearest-neighbour query per shrink.
-    Samples that would make a ball with separation angle below the preserve
-    angle (|p - q| < 2 r sin(angle/2)) are ignored (denoising, masbcpp).
+    Each stack entry carries its box distance at push time, so a node the
+    ball no longer reaches is dropped without reading it (the triangle
+    inequality bounds the distance from the moved centre). Samples that would make a
+    ball with separation angle below the preserve angle (|p - q| < 2 r
+    sin(angle/2)) are ignored (denoising, masbcpp). Returns (r, feature tree
+    position or -1).
     """
-    pts, perm, lo, hi, left, right, bmin, bmax, dc, dn, dh, dr = tree
+    pts, perm, inode, fnode = tree
     r = r0
     q_best = -1
-    c = np.empty(3)
-    for d in range(3):
-        c[d] = p[d] + nv[d] * r
-    stack = np.empty(128, np.int64)
-    stack[0] = 0
+    c0, c1, c2 = p0 + n0 * r, p1 + n1 * r, p2 + n2 * r
+    limit = (r * shell) ** 2
+    slack = 1.0 - shell
+    stack_node[0] = 0
+    stack_key[0] = -np.inf
     top = 1
     while top > 0:
         top -= 1
-        node = stack[top]
-        limit = (r * shell) ** 2
-        if _box_dist2(c, bmin, bmax, node) >= limit:
+        # key = |c_push - box| - r_push; the centre moved by r_push - r since, so
+        # |c - box| >= key + r: the node misses B(c, shell r) if key >= -slack r.
+        if stack_key[top] >= -slack * r:
             continue
-        if _disk_dist2(c, dc, dn, dh, dr, node) >= limit:
+        node = stack_node[top]
+        if disk_dist2(c0, c1, c2, fnode, node) >= limit:
             continue
-        if left[node] >= 0:
-            a, b = left[node], right[node]
-            if _box_dist2(c, bmin, bmax, a) < _box_dist2(c, bmin, bmax, b):
-                stack[top] = b
-                stack[top + 1] = a
+        a = inode[node, 2]
+        if a >= 0:
+            b = inode[node, 3]
+            da = box_dist2(c0, c1, c2, fnode, a)
+            db = box_dist2(c0, c1, c2, fnode, b)
+            ka = np.sqrt(da) - r if da > 0.0 else -np.inf
+            kb = np.sqrt(db) - r if db > 0.0 else -np.inf
+            if da < db:  # nearer child on top
+                stack_node[top], stack_key[top] = b, kb
+                stack_node[top + 1], stack_key[top + 1] = a, ka
             else:
-                stack[top] = a
-                stack[top + 1] = b
+                stack_node[top], stack_key[top] = a, ka
+                stack_node[top + 1], stack_key[top + 1] = b, kb
             top += 2
             continue
-        for s in range(lo[node], hi[node]):
-            if perm[s] == i:
+        for t in range(inode[node, 0], inode[node, 1]):
+            if t == s:
                 continue
-            e0, e1, e2 = pts[s, 0] - c[0], pts[s, 1] - c[1], pts[s, 2] - c[2]
-            if e0 * e0 + e1 * e1 + e2 * e2 >= (r * shell) ** 2:
+            e0, e1, e2 = pts[t, 0] - c0, pts[t, 1] - c1, pts[t, 2] - c2
+            if e0 * e0 + e1 * e1 + e2 * e2 >= limit:
                 continue
-            g0, g1, g2 = pts[s, 0] - p[0], pts[s, 1] - p[1], pts[s, 2] - p[2]
+            g0, g1, g2 = pts[t, 0] - p0, pts[t, 1] - p1, pts[t, 2] - p2
             gg = g0 * g0 + g1 * g1 + g2 * g2
-            den = 2.0 * (g0 * nv[0] + g1 * nv[1] + g2 * nv[2])
+            den = 2.0 * (g0 * n0 + g1 * n1 + g2 * n2)
             if gg <= coincident2 or den <= 0.0:
                 continue
             r_new = gg / den
             if r_new >= r or gg < (2.0 * r_new * sin_half_preserve) ** 2:
                 continue
             r = r_new
-            q_best = perm[s]
-            for d in range(3):
-                c[d] = p[d] + nv[d] * r
+            q_best = t
+            c0, c1, c2 = p0 + n0 * r, p1 + n1 * r, p2 + n2 * r
+            limit = (r * shell) ** 2
     return r, q_best
-
-
-@nb.njit(parallel=True, cache=True)
-def _nearest_seed(seed_tree: tuple, queries: np.ndarray) -> np.ndarray:
-    out = np.empty(len(queries), np.int64)
-    origin = np.zeros(3)
-    for k in nb.prange(len(queries)):
-        j, _ = nearest_within(seed_tree, queries[k], np.inf, -1, -1, origin, -1.0)
-        out[k] = j
-    return out

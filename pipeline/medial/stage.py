@@ -28,11 +28,14 @@ MEDIAL_NPZ = "medial.npz"
 @dataclass(frozen=True)
 class MedialStage:
     """axis : the medial axis; artifacts : skeleton.ply and medial.npz bytes;
-    report : the ``medial`` section of report.json (with the remesh report)."""
+    report : the ``medial`` section of report.json (with the remesh report);
+    surface : the remeshed surface the MAT was computed on (``axis.source_index``
+    indexes its vertices), None when not kept."""
 
     axis: MedialAxis
     artifacts: dict[str, bytes]
     report: dict[str, Any] = field(default_factory=dict)
+    surface: Mesh | None = None
 
 
 def run_medial(mesh: Mesh, method: MatMethod = MatMethod.SHRINKING_BALL, *,
@@ -48,4 +51,5 @@ def run_medial(mesh: Mesh, method: MatMethod = MatMethod.SHRINKING_BALL, *,
     progress("artifacts", 0.95)
     artifacts = {SKELETON_PLY: skeleton_ply(result.axis), MEDIAL_NPZ: axis_to_npz(result.axis)}
     report = {**result.report, "seconds_remesh": seconds_remesh, "remesh": mat_input.report}
-    return MedialStage(axis=result.axis, artifacts=artifacts, report=report)
+    return MedialStage(axis=result.axis, artifacts=artifacts, report=report,
+                       surface=mat_input.mesh)

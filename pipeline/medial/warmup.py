@@ -17,7 +17,8 @@ from pipeline.mesh import Mesh
 
 
 def compile_kernels() -> float:
-    """Run the shrinking-ball MAT once on a small sphere; returns the seconds it took."""
+    """Run the shrinking-ball MAT, the ideal-geometry region growing and the union-of-balls
+    splat once on a small sphere; returns the seconds it took."""
     import trimesh
 
     started = time.perf_counter()
@@ -26,4 +27,11 @@ def compile_kernels() -> float:
     mesh = Mesh(vertices=vertices, faces=np.asarray(sphere.faces, dtype=np.int64))
     normals = vertices / np.linalg.norm(vertices, axis=1, keepdims=True)
     medial_axis(mesh, normals)
+    from pipeline.ideal.fit import SurfaceData
+
+    SurfaceData(mesh).region(np.ones(mesh.n_faces, dtype=bool), 0)
+    from pipeline.ball_union import HoleCut, ball_union_surface
+
+    ball_union_surface(np.zeros((1, 3)), np.array([10.0]),
+                       holes=(HoleCut(np.zeros(3), np.array([0.0, 0.0, 1.0]), 3.0, (-5.0, 5.0)),))
     return time.perf_counter() - started

@@ -174,3 +174,20 @@ def test_remesh_for_mat_plate_reports_deviation_and_volume():
     inner = (np.abs(c[:, 0] - 50) < 40) & (np.abs(c[:, 1] - 30) < 20)
     assert np.percentile(np.abs(c[inner, 2] - 2.0), 95) <= 0.04
     assert np.percentile(np.abs(r[inner] - 2.0), 95) <= 0.04
+
+
+def test_a_shared_kd_tree_gives_the_same_balls_and_labels(torus_axis):
+    from pipeline.medial.classify import classify
+    from pipeline.medial.kdtree import build_tree
+
+    mesh, result = torus_axis
+    points = np.asarray(mesh.vertices)
+    normals = trimesh.Trimesh(points, np.array(mesh.faces), process=False).vertex_normals
+    tree = build_tree(points)
+    own, shared = shrinking_ball(points, normals), shrinking_ball(points, normals, tree=tree)
+    assert np.array_equal(own.radii, shared.radii)
+    assert np.array_equal(own.feature_index, shared.feature_index)
+    axis = result.axis
+    kwargs = {"contact_mm": 0.3, "link_mm": 1.0}
+    assert np.array_equal(classify(points, axis.centers, axis.radii, **kwargs),
+                          classify(points, axis.centers, axis.radii, tree=tree, **kwargs))
