@@ -1,0 +1,72 @@
+"""Tolerances and limits of the polygonal strategy (mm where they have a unit).
+
+Kept here, not in :mod:`pipeline.tolerances`, so that this strategy can be tuned
+without touching a module other engineers edit.
+"""
+
+from __future__ import annotations
+
+#: Quad edge length = this × the thin-member medial radius (DESIGN §5: quads larger
+#: than about half the thinnest member, i.e. about r, make patches overlap).
+QUAD_SIZE_PER_RADIUS: float = 1.0
+#: The "thin-member" radius is this percentile of the medial radii (a robust minimum:
+#: the lowest percentiles are balls at sheet rims and staircase corners — on the motor
+#: mount p5 fell from 2.4 to 1.1 mm with a medial-stage change while p20 stayed ~2.1 mm).
+#: Overlaps that a too-coarse quad would cause are caught by the gmsh gate and refined.
+THIN_RADIUS_PERCENTILE: float = 20.0
+#: Quad size bounds as fractions of the bbox diagonal (noise radii / huge blobs).
+QUAD_SIZE_MIN_FRACTION: float = 0.006
+QUAD_SIZE_MAX_FRACTION: float = 0.04
+#: Without a medial axis the quad size is this fraction of the bbox diagonal.
+QUAD_SIZE_DEFAULT_FRACTION: float = 0.02
+#: Quad budget over the whole part (QuadriFlow time, patch count); the size grows to fit.
+MAX_QUADS: int = 16_000
+#: A shell gets at least this many quads (small islands, cavities).
+MIN_QUADS_PER_SHELL: int = 64
+#: A cavity shell whose bounding-box diagonal is below this × the quad size fits in one
+#: quad and is left out of the solid (reported). Seen on the pillow block at thickness
+#: scale 1.25: the union-of-balls rebuild left a 4-triangle void, 0.75 mm across and
+#: 1e-4 mm³, at 1.9 mm quads; QuadriFlow returned no quads for it, every attempt failed.
+CAVITY_MIN_DIAGONAL_PER_QUAD: float = 1.0
+#: QuadriFlow seeds tried per shell before the quad mesh is declared unusable; try k
+#: asks for ``QUADRIFLOW_DENSER ** k`` times the quads. A failed try is mostly a thin
+#: handle pinched into two 3-edge holes, and which seed pinches is luck (pillow block at
+#: 1.52 mm: 3415 quads seed 0 and 5123 quads seed 1 pinched, 5123 seed 0 / 2 and 7684
+#: seeds 0-2 did not): a third try (~5 s) is far cheaper than the triangle-split
+#: fallback plus a second attempt (~60 s there).
+QUADRIFLOW_SEEDS: tuple[int, ...] = (0, 1, 2)
+#: Quad-count factor between successive QuadriFlow tries of one shell.
+QUADRIFLOW_DENSER: float = 1.5
+#: QuadriFlow runs on the full-resolution shell. Measured on the pillow block (136k
+#: triangles, mean edge 0.25× the 1.52 mm quads; CPU per try 4-5 s) and not kept: a
+#: quadric-decimated copy at 4-10× the quad count made each try slower (8-10 s; QuadriFlow
+#: splits the long edges decimation leaves) and pinched more; an isotropic remesh to 0.35×
+#: the quad size (2.4-3 s) made a try 2-10 s, and the remesh of the bit-identical shell
+#: came out differently in a whole job (pymeshlab had run prepare and medial in that
+#: process) than in a fresh one: 59822 vs 58778 triangles, 1 try vs 3 (9.5 s for the
+#: third), so the whole job got slower, not faster.
+#: Tries after this many are made only within ``MAX_QUADS``: QuadriFlow's time grows with
+#: the quads asked for, and the shells that pinch at the budget are the slow ones (third
+#: try, 2.25× the budget-capped target: shelf bracket 36000 quads 65 s CPU, closed; curved
+#: shell panel 31000 quads 56 s and cantilever 35000 quads 80 s, both still pinched).
+QUADRIFLOW_TRIES_OVER_BUDGET: int = 2
+#: Catmull-Clark levels applied before the limit points are taken: a quad of the
+#: layout carries a (2^L + 1)² grid of limit points.
+SUBDIVISION_LEVELS: int = 1
+#: Limit points are moved onto the surface being covered when closer than this × quad size.
+PROJECTION_MAX_FRACTION: float = 1.0
+#: Largest patch side in quads (long patches curl; their interpolants wiggle).
+MAX_PATCH_QUADS_PER_SIDE: int = 24
+#: Sewing tolerance as a fraction of the quad size (patch boundaries at T-junctions of
+#: the layout are different interpolants through the same points, a few µm apart).
+SEWING_FRACTION_OF_QUAD: float = 0.02
+#: Where sewing at that tolerance leaves free edges, the shell is sewn once more at this
+#: one (fraction of the quad size, still far below the thin-member thickness ~2× the quad
+#: size). Measured on the pillow block's triangle-split fallback at 1.52 mm (1739 patches):
+#: 4 free edges at 0.02 and 0.05, none at 0.1; a free edge fails the judge anyway, and a
+#: re-sew (~1 s) is cheaper than the judge plus a refined attempt.
+SEWING_RETRY_FRACTION_OF_QUAD: float = 0.1
+#: Retry loop: on a failed gate the quad size is multiplied by this.
+REFINE_FACTOR: float = 0.7
+#: Retry loop: at most this many attempts.
+MAX_ATTEMPTS: int = 3
