@@ -1,0 +1,65 @@
+"""Synthetic parts with known holes for the ideal-geometry tests (exact and voxelised)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.ingest import weld
+from pipeline.mesh import Mesh
+
+#: (x, y, radius) of the three drilled holes, mm; the plate is 60 x 40 x 5 mm.
+PLATE_HOLES = ((12.0, 10.0, 3.0), (45.0, 12.0, 4.0), (30.0, 28.0, 2.5))
+PLATE_SIZE = (60.0, 40.0, 5.0)
+
+
+def drilled_plate_mesh(deflection_mm: float = 0.02) -> Mesh:
+    """The plate with its three through holes (z axis), tessellated by OCC and welded."""
+    from OCP.BRepAlgoAPI import BRepAlgoAPI_Cut
+    from OCP.BRepPrimAPI import BRepPrimAPI_MakeBox, BRepPrimAPI_MakeCylinder
+    from OCP.gp import gp_Ax2, gp_Dir, gp_Pnt
+
+    from pipeline.brep import tessellate
+
+    shape = BRepPrimAPI_MakeBox(*PLATE_SIZE).Shape()
+    for x, y, r in PLATE_HOLES:
+        cyl = BRepPrimAPI_MakeCylinder(gp_Ax2(gp_Pnt(x, y, -1.0), gp_Dir(0, 0, 1)), r, 7.0)
+        cut = BRepAlgoAPI_Cut(shape, cyl.Shape())
+        cut.Build()
+        shape = cut.Shape()
+    return weld(tessellate(shape, deflection_mm).triangles)
+
+
+def voxel_surface(occupied: np.ndarray, h: float, origin: np.ndarray) -> Mesh:
+    """Outward boundary (two triangles per exposed voxel face) of a boolean voxel grid."""
+    occ = np.pad(occupied, 1)
+    tris = []
+    unit = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
+    for axis in range(3):
+        for sign in (1, -1):
+            nb = np.roll(occ, -sign, axis=axis)
+            idx = np.argwhere(occ & ~nb)
+            # the face's square in the two other axes, at the cell's far (+) or near (-) side
+            u, v = [a for a in range(3) if a != axis]
+            corners = np.zeros((4, 3))
+            corners[:, u], corners[:, v] = unit[:, 0], unit[:, 1]
+            corners[:, axis] = 1.0 if sign > 0 else 0.0
+            quad = (idx[:, None, :] - 1 + corners[None]) * h + origin
+            order = [0, 1, 2, 0, 2, 3]
+            tri = quad[:, order].reshape(-1, 3, 3)
+            n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])[:, axis]
+            flip = (n * sign) < 0
+            tri[flip] = tri[flip][:, ::-1]
+            tris.append(tri)
+    return weld(np.concatenate(tris))
+
+
+def voxel_drilled_plate(h: float = 0.25, size=(30.0, 20.0, 3.0),
+                        holes=((8.0, 8.0, 2.5), (21.0, 7.0, 3.0), (15.0, 14.5, 2.0))) -> Mesh:
+    """A voxelised (binary staircase) plate with three z holes; voxel edge ``h`` mm."""
+    n = np.round(np.asarray(size) / h).astype(int)
+    centres = [(np.arange(k) + 0.5) * h for k in n]
+    x, y, _ = np.meshgrid(*centres, indexing="ij")
+    occupied = np.ones(tuple(n), bool)
+    for cx, cy, r in holes:
+        occupied &= (x - cx) ** 2 + (y - cy) ** 2 > r ** 2
+    return voxel_surface(occupied, h, np.zeros(3))
