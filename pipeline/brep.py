@@ -18,8 +18,9 @@ from __future__ import annotations
 
 import os
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from OCP.APIHeaderSection import APIHeaderSection_MakeHeader
@@ -46,7 +47,7 @@ from OCP.OCP.collections import (
     IndexedDataMap_TopoDS_Shape_List_TopoDS_Shape_TopTools_ShapeMapHasher as _EdgeFaceMap,
 )
 from OCP.ShapeUpgrade import ShapeUpgrade_UnifySameDomain
-from OCP.STEPControl import STEPControl_AsIs, STEPControl_Reader, STEPControl_Writer
+from OCP.STEPControl import STEPControl_AsIs, STEPControl_Reader
 from OCP.TCollection import TCollection_HAsciiString
 from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_REVERSED, TopAbs_SHELL, TopAbs_SOLID
 from OCP.TopExp import TopExp, TopExp_Explorer
@@ -64,6 +65,7 @@ from OCP.TopoDS import (
 
 from .errors import ExportFailed, ReconstructionFailed
 from .mesh import Mesh
+from .step_names import named_document_writer
 from .tolerances import (
     SEWING_TOLERANCE_MM,
     TESSELLATION_ANGULAR_DEFLECTION_RAD,
@@ -74,6 +76,7 @@ from .topology import Body
 
 __all__ = [
     "ShapeCheck",
+    "count_solids",
     "faceted_solid",
     "sewn_solid",
     "unify_faces",
@@ -173,7 +176,7 @@ def faceted_solid(mesh: Mesh, bodies: Sequence[Body]) -> TopoDS_Shape:
         for cavity in body.cavities:
             builder.Add(solid, shell(cavity))
         solids.append(solid)
-    return _as_one_shape(solids)
+    return as_compound(solids)
 
 
 def sewn_solid(mesh: Mesh, bodies: Sequence[Body]) -> TopoDS_Shape:
@@ -199,14 +202,14 @@ def sewn_solid(mesh: Mesh, bodies: Sequence[Body]) -> TopoDS_Shape:
                 raise ReconstructionFailed("Sewing the triangles did not produce a shell.")
             builder.Add(solid, TopoDS.Shell(exp.Current()))
         solids.append(solid)
-    return _as_one_shape(solids)
+    return as_compound(solids)
 
 
 def fix_orientation(shape: TopoDS_Shape) -> TopoDS_Shape:
     """Reverse solids whose volume is negative (inside-out)."""
     solids = _solids(shape)
     fixed = [s.Reversed() if shape_volume(s) < 0 else s for s in solids]
-    return _as_one_shape(fixed) if fixed else shape
+    return as_compound(fixed) if fixed else shape
 
 
 def unify_faces(shape: TopoDS_Shape) -> TopoDS_Shape:
@@ -230,33 +233,45 @@ def unify_faces(shape: TopoDS_Shape) -> TopoDS_Shape:
 STEP_WRITE_PCURVES = False
 
 
+#: STEP schemas ``write_step`` can write, as ``write.step.schema`` values.
+STEP_SCHEMAS = {"AP214": "AP214IS", "AP242": "AP242DIS"}
+
+
 def write_step(shape: TopoDS_Shape, *, product_name: str = "to2cad_part",
-               file_name: str = "model.step", pcurves: bool = STEP_WRITE_PCURVES) -> bytes:
-    """STEP AP214 bytes of ``shape`` in millimetres.
+               file_name: str = "model.step", pcurves: bool = STEP_WRITE_PCURVES,
+               face_names: Mapping[str, Sequence[Any]] | None = None,
+               schema: str = "AP214") -> bytes:
+    """STEP bytes of ``shape`` in millimetres, schema ``AP214`` or ``AP242``.
 
     The product is named ``product_name``; the header's FILE_NAME is ``file_name``,
-    author/organisation/originating system say to2cad.
+    author/organisation/originating system say to2cad. ``face_names`` maps a
+    name (``bolt_hole_1``) to faces of ``shape``; each face entity is written
+    with that name (XCAF sub-shape names, read back by
+    :func:`pipeline.step_names.read_face_names`). ``pcurves`` writes edge p-curves.
     """
+    if schema not in STEP_SCHEMAS:
+        raise ExportFailed(f"Unknown STEP schema {schema!r}; use one of {sorted(STEP_SCHEMAS)}.")
     _quiet_occ()
-    writer = STEPControl_Writer()
+    caf, doc = named_document_writer(shape, product_name, face_names)
     # Interface_Static options take effect only once a writer exists (DESIGN §5).
-    for key, value in (("write.step.schema", "AP214IS"), ("write.step.unit", "MM"),
+    for key, value in (("write.step.schema", STEP_SCHEMAS[schema]), ("write.step.unit", "MM"),
                        ("write.step.product.name", product_name)):
         if not Interface_Static.SetCVal_s(key, value):
             raise ExportFailed(f"The STEP writer rejected the option {key}={value}.")
     if not Interface_Static.SetIVal_s("write.surfacecurve.mode", int(pcurves)):
         raise ExportFailed("The STEP writer rejected the option write.surfacecurve.mode.")
-    if writer.Transfer(shape, STEPControl_AsIs) != IFSelect_RetDone:
+    if not caf.Transfer(doc, STEPControl_AsIs):
         raise ExportFailed("The STEP writer could not translate the shape.")
-    header = APIHeaderSection_MakeHeader(writer.Model())
+    header = APIHeaderSection_MakeHeader(caf.ChangeWriter().Model())
     header.SetName(TCollection_HAsciiString(file_name))
     header.SetAuthorValue(1, TCollection_HAsciiString("to2cad"))
     header.SetOrganizationValue(1, TCollection_HAsciiString("to2cad"))
     header.SetOriginatingSystem(TCollection_HAsciiString("to2cad (Open CASCADE STEP processor)"))
-    header.SetDescriptionValue(1, TCollection_HAsciiString(f"{product_name}; units: mm"))
+    header.SetDescriptionValue(1, TCollection_HAsciiString(
+        f"{product_name}; schema: {schema}; units: mm"))
     with tempfile.TemporaryDirectory(prefix="to2cad_step_") as tmp:
         path = os.path.join(tmp, "model.step")
-        if writer.Write(path) != IFSelect_RetDone:
+        if caf.Write(path) != IFSelect_RetDone:
             raise ExportFailed("Writing the STEP file failed.")
         with open(path, "rb") as fh:
             return fh.read()
@@ -305,6 +320,13 @@ def check_shape(shape: TopoDS_Shape) -> ShapeCheck:
     )
 
 
+def face_area(face: Any) -> float:
+    """A face's area in mm² (GProp)."""
+    props = GProp_GProps()
+    BRepGProp.SurfaceProperties_s(face, props)
+    return float(props.Mass())
+
+
 def shape_volume(shape: TopoDS_Shape) -> float:
     """Volume in mm^3 (GProp); negative for an inside-out solid."""
     props = GProp_GProps()
@@ -313,7 +335,13 @@ def shape_volume(shape: TopoDS_Shape) -> float:
 
 
 def tessellate(shape: TopoDS_Shape, deflection_mm: float) -> Mesh:
-    """Triangulate every face (``BRepMesh_IncrementalMesh``) into one outward-wound Mesh."""
+    """Triangulate every face (``BRepMesh_IncrementalMesh``) into one outward-wound Mesh.
+
+    A face BRepMesh leaves without triangles is skipped when its area is below
+    ``deflection_mm``² (a boolean's sliver: on the nacelle hinge's 1.25 variant a
+    3-edge B-spline face of 0.005 mm² beside a cut hole failed the whole judge); a
+    larger one is an ``ExportFailed``.
+    """
     mesher = BRepMesh_IncrementalMesh(shape, deflection_mm, False,
                                       TESSELLATION_ANGULAR_DEFLECTION_RAD, True)
     if not mesher.IsDone():
@@ -325,7 +353,11 @@ def tessellate(shape: TopoDS_Shape, deflection_mm: float) -> Mesh:
         loc = TopLoc_Location()
         tri = BRep_Tool.Triangulation_s(face, loc)
         if tri is None:
-            raise ExportFailed("A face of the shape has no triangulation.")
+            area = face_area(face)
+            if area < deflection_mm ** 2:
+                exp.Next()
+                continue
+            raise ExportFailed(f"A face of the shape ({area:.3g} mm²) has no triangulation.")
         trsf = loc.Transformation()
         nodes = np.array([_xyz(tri.Node(i).Transformed(trsf)) for i in range(1, tri.NbNodes() + 1)])
         tris = np.array([tri.Triangle(i).Get() for i in range(1, tri.NbTriangles() + 1)]) - 1
@@ -354,7 +386,8 @@ def _xyz(p: gp_Pnt) -> tuple[float, float, float]:
     return (p.X(), p.Y(), p.Z())
 
 
-def _as_one_shape(solids: list) -> TopoDS_Shape:
+def as_compound(solids: list) -> TopoDS_Shape:
+    """The shape itself when there is one, else a compound of them."""
     if len(solids) == 1:
         return solids[0]
     builder = BRep_Builder()
@@ -372,6 +405,11 @@ def _solids(shape: TopoDS_Shape) -> list:
         out.append(TopoDS.Solid(exp.Current()))
         exp.Next()
     return out
+
+
+def count_solids(shape: TopoDS_Shape) -> int:
+    """Solids in ``shape`` (a solid, a compound of them, ...)."""
+    return _count(shape, TopAbs_SOLID)
 
 
 def _count(shape: TopoDS_Shape, kind) -> int:  # noqa: ANN001

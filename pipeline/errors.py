@@ -28,12 +28,6 @@ class InvalidInput(PipelineError):
     default_code = "invalid_input"
 
 
-class NotYetSupported(InvalidInput):
-    """A valid request for a capability a later release implements."""
-
-    default_code = "not_yet_supported"
-
-
 class ReconstructionFailed(PipelineError):
     """No strategy produced a solid that passes the quality gates."""
 

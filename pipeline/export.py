@@ -44,6 +44,7 @@ def export(
     fea_order: int = 1,
     fea_element_size_mm: float | None = None,
     skeleton: MedialAxis | None = None,
+    fallback_surface: Mesh | None = None,
     on_step: ProgressFn | None = None,
 ) -> ExportResult:
     """GLB preview and FEA mesh (msh/inp/vtu) from the accepted reconstruction.
@@ -57,6 +58,9 @@ def export(
         pipeline passes the mesh before island removal so dropped islands stay visible.
     fea_element_size_mm : tet size; None → a fraction of the bbox diagonal.
     skeleton : the medial axis, shown as the node ``skeleton`` coloured by 2r.
+    fallback_surface : a closed surface without self-intersections (the prepared
+        mesh) that is filled with tets when neither the STEP nor its tessellation
+        can be (patches cut by exact holes can tessellate into touching facets).
     """
     progress = guard(on_step)
     progress("preview", 0.0)
@@ -70,9 +74,19 @@ def export(
         from .fea_surface import surface_tet_mesh
 
         progress("gmsh surface fallback", 0.5)
-        fea = surface_tet_mesh(reconstruction, element_size_mm=size, reason=(
-            f"the STEP could not be meshed ({exc.message}); the FEA mesh fills the "
-            "reconstruction's tessellated surface instead (no exact surface types)"))
+        reason = (f"the STEP could not be meshed ({exc.message}); the FEA mesh fills the "
+                  "reconstruction's tessellated surface instead (no exact surface types)")
+        try:
+            fea = surface_tet_mesh(reconstruction, element_size_mm=size, reason=reason,
+                                   on_step=lambda name, f: progress(name, 0.5 + 0.2 * f))
+        except ExportFailed as again:
+            if fallback_surface is None:
+                raise
+            progress("gmsh prepared-mesh fallback", 0.7)
+            fea = surface_tet_mesh(fallback_surface, element_size_mm=size, reason=(
+                f"neither the STEP ({exc.message}) nor its tessellation ({again.message}) "
+                "could be meshed; the FEA mesh fills the prepared input mesh instead"),
+                on_step=lambda name, f: progress(name, 0.7 + 0.3 * f))
     artifacts = {"preview.glb": glb, "mesh.msh": fea.msh, "mesh.inp": fea.inp,
                  "mesh.vtu": fea.vtu}
     return ExportResult(artifacts=artifacts, fea=fea, report={"fea": dict(fea.stats)})

@@ -1,9 +1,11 @@
 """FEA meshes from STEP bytes with gmsh: linear (or quadratic) tetrahedra.
 
-gmsh is a process-global C++ library; every call here initialises it with
-``interruptible=False`` (it runs in Celery child processes and non-main threads
-where installing a SIGINT handler fails), silences the terminal and finalises it
-in ``finally``. Not thread-safe: one gmsh session per process at a time.
+gmsh is a process-global C++ library whose mesher may never return (a 3D
+Delaunay on a corpus STEP did not finish in 14 min): the public functions run it in
+a child process under a wall-clock limit (:mod:`pipeline.gmsh_child`), so a
+timeout, a cancellation or a time limit of the worker kills the child. There,
+every session initialises gmsh with ``interruptible=False``, silences the
+terminal and finalises it in ``finally`` (one session per process at a time).
 
 Outputs: ``mesh.msh`` written by gmsh (MSH 4.1, physical groups ``solid`` (3D)
 and ``skin`` (2D)); ``mesh.inp`` and ``mesh.vtu`` written by meshio from the
@@ -26,14 +28,26 @@ import numpy as np
 
 from .errors import ExportFailed
 from .fea_formats import sicn_histogram
+from .gmsh_child import run_in_child
 from .progress import reraise_if_host
-from .tolerances import FEA_MIN_SICN_ORDER2, FEA_MIN_SIZE_FRACTION, FEA_NETGEN_BELOW_SICN
+from .tolerances import (
+    FEA_MIN_SICN_ORDER2,
+    FEA_MIN_SIZE_FRACTION,
+    FEA_NETGEN_BELOW_SICN,
+    GMSH_MAX_RETRIES,
+    GMSH_SURFACE_TIMEOUT_S,
+    GMSH_TET_TIMEOUT_S,
+)
 
-__all__ = ["FeaMesh", "fea_mesh", "surface_mesh_ok"]
+__all__ = ["FeaMesh", "fea_mesh", "surface_mesh_ok", "named_groups"]
 
 _GMSH_LOCK = threading.Lock()
 _TET4, _TET10 = 4, 11
 _ALGO_DELAUNAY, _ALGO_HXT = 1, 10
+#: A gmsh surface is a named STEP face if their centres of mass are within this
+#: (mm, times sqrt(area) for large faces) and their areas within this fraction.
+_NAME_MATCH_MM = 1e-4
+_NAME_MATCH_AREA_FRACTION = 1e-4
 
 
 @dataclass(frozen=True)
@@ -51,10 +65,41 @@ class FeaMesh:
     inp: bytes
     vtu: bytes
     stats: dict[str, Any] = field(default_factory=dict)
+    #: named face groups of the STEP (``bolt_hole_1`` …): (f, 3) corner node indices
+    #: of their boundary triangles (orientation as gmsh meshed them; see :func:`named_groups`).
+    face_groups: dict[str, np.ndarray] = field(default_factory=dict)
 
 
-def surface_mesh_ok(step: bytes, element_size_mm: float) -> tuple[bool, str]:
-    """Gate: can gmsh mesh every surface of the STEP? Returns (ok, message)."""
+def named_groups(fea: FeaMesh, skin: np.ndarray) -> dict[str, np.ndarray]:
+    """``fea.face_groups`` as rows of ``skin`` ((f, 3) outward boundary triangles)."""
+    if not fea.face_groups:
+        return {}
+    key = {tuple(sorted(t)): i for i, t in enumerate(np.asarray(skin).tolist())}
+    out = {}
+    for name, tris in fea.face_groups.items():
+        rows = [key[k] for k in map(tuple, np.sort(tris, axis=1).tolist()) if k in key]
+        out[name] = np.asarray(skin)[np.asarray(rows, dtype=np.int64)].reshape(-1, 3)
+    return out
+
+
+def surface_mesh_ok(step: bytes, element_size_mm: float, *,
+                    timeout_s: float = GMSH_SURFACE_TIMEOUT_S) -> tuple[bool, str]:
+    """Gate: can gmsh mesh every surface of the STEP within ``timeout_s`` (s, in a
+    child process)? Returns (ok, message); a timeout or a crashed child fails it."""
+    try:
+        ok, message = run_in_child(
+            "pipeline.fea:_surface_mesh_ok_here",
+            {"step": step, "element_size_mm": element_size_mm},
+            timeout_s=timeout_s, label="2D surface mesh")
+    except ExportFailed as exc:
+        return False, exc.message
+    return bool(ok), str(message)
+
+
+def _surface_mesh_ok_here(step: bytes, element_size_mm: float,
+                          on_step: Callable[[str, float], None] | None = None,
+                          ) -> tuple[bool, str]:
+    """:func:`surface_mesh_ok` in this process (the child's side)."""
     def body(tmp: str) -> tuple[bool, str]:
         import gmsh
 
@@ -82,8 +127,9 @@ def fea_mesh(
     element_size_mm: float,
     order: int = 1,
     on_step: Callable[[str, float], None] | None = None,
+    timeout_s: float = GMSH_TET_TIMEOUT_S,
 ) -> FeaMesh:
-    """Tetrahedral mesh of the solid(s) in ``step``.
+    """Tetrahedral mesh of the solid(s) in ``step``, made in a child process.
 
     Parameters
     ----------
@@ -91,13 +137,27 @@ def fea_mesh(
     element_size_mm : target tet edge length; the minimum is a fraction of it.
     order : 1 linear; 2 quadratic, falling back to linear (with a warning in
         ``stats``) if any second-order element is inverted (min SICN <= 0).
-    on_step : ``(sub_step, fraction_of_export)`` callback for 2D / 3D / optimise.
+    on_step : ``(sub_step, fraction_of_export)`` callback for 2D / 3D / optimise,
+        called at least every ``GMSH_CHILD_PROGRESS_S`` while gmsh works; an
+        exception it raises kills gmsh and propagates unchanged.
+    timeout_s : wall-clock limit (s) of the whole gmsh run.
 
     Raises
     ------
     ExportFailed
-        If gmsh cannot import or mesh the shape.
+        If gmsh cannot import or mesh the shape, or does not finish within ``timeout_s``.
     """
+    return run_in_child(
+        "pipeline.fea:_fea_mesh_here",
+        {"step": step, "element_size_mm": element_size_mm, "order": order,
+         "named_faces": _named_face_props(step)},
+        timeout_s=timeout_s, label="3D mesh", on_step=on_step)
+
+
+def _fea_mesh_here(step: bytes, element_size_mm: float, order: int,
+                   named_faces: dict[str, list[tuple[float, float, float, float]]],
+                   on_step: Callable[[str, float], None] | None = None) -> FeaMesh:
+    """:func:`fea_mesh` in this process (the child's side)."""
     def body(tmp: str) -> FeaMesh:
         import gmsh
 
@@ -110,8 +170,16 @@ def fea_mesh(
                                                        combined=True, oriented=False)]
         gmsh.model.addPhysicalGroup(3, vols, name="solid")
         gmsh.model.addPhysicalGroup(2, [abs(s) for s in skin], name="skin")
+        named = _named_surfaces(gmsh, named_faces)
+        for name, tags in named.items():
+            gmsh.model.addPhysicalGroup(2, tags, name=name)
         _call(on_step, "gmsh 2D", 0.1)
         _generate(gmsh, 2)
+        unmeshed = [t for _, t in gmsh.model.getEntities(2)
+                    if not any(len(e) for e in gmsh.model.mesh.getElements(2, t)[1])]
+        if unmeshed:  # the 3D mesh of an open boundary would make no tetrahedra
+            raise ExportFailed(f"gmsh could not mesh {len(unmeshed)} surface(s) of the STEP "
+                               f"(tags {', '.join(map(str, unmeshed[:5]))}).")
         _call(on_step, "gmsh 3D", 0.3)
         try:
             _generate(gmsh, 3)
@@ -152,10 +220,12 @@ def fea_mesh(
         gmsh.write(msh_path)
         with open(msh_path, "rb") as fh:
             msh = fh.read()
-        nodes, tets, skin_nodes = _arrays(gmsh, tet_type)
+        nodes, tets, skin_nodes, index = _arrays(gmsh, tet_type)
         stats.update(n_nodes=int(len(nodes)), n_skin_nodes=int(len(skin_nodes)))
+        groups = {name: _surface_triangles(gmsh, tags, index) for name, tags in named.items()}
+        stats["named_groups"] = {name: int(len(t)) for name, t in groups.items()}
         inp, vtu = _meshio_files(nodes, tets, skin_nodes, tmp)
-        return FeaMesh(nodes, tets, skin_nodes, msh, inp, vtu, stats)
+        return FeaMesh(nodes, tets, skin_nodes, msh, inp, vtu, stats, groups)
 
     return _session(body)
 
@@ -195,6 +265,7 @@ def _load(gmsh, step: bytes, tmp: str, size_mm: float) -> None:  # noqa: ANN001
     gmsh.option.setNumber("Mesh.Optimize", 1)
     gmsh.option.setNumber("General.NumThreads", 1)  # one worker per core (DESIGN §6)
     gmsh.option.setNumber("Mesh.ElementOrder", 1)
+    gmsh.option.setNumber("Mesh.MaxRetries", GMSH_MAX_RETRIES)
 
 
 def _generate(gmsh, dim: int) -> None:  # noqa: ANN001
@@ -212,7 +283,64 @@ def _qualities(gmsh, elem_type: int) -> np.ndarray:  # noqa: ANN001
     return np.asarray(gmsh.model.mesh.getElementQualities(tags, "minSICN"))
 
 
-def _arrays(gmsh, tet_type: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # noqa: ANN001
+def _named_face_props(step: bytes) -> dict[str, list[tuple[float, float, float, float]]]:
+    """{name: [(centre x, y, z (mm), area (mm^2))]} of the STEP's named faces. Read in
+    the parent, which has OCP loaded already (importing it costs the child ~2 s).
+    Unreadable STEP: no names (gmsh's import in the child then says what is wrong)."""
+    from OCP.BRepGProp import BRepGProp
+    from OCP.GProp import GProp_GProps
+
+    from .step_names import read_face_names
+
+    try:
+        names = read_face_names(step)
+    except ExportFailed:
+        return {}
+    out: dict[str, list[tuple[float, float, float, float]]] = {}
+    for name, faces in names.items():
+        for face in faces:
+            props = GProp_GProps()
+            BRepGProp.SurfaceProperties_s(face, props)
+            c = props.CentreOfMass()
+            out.setdefault(name, []).append((c.X(), c.Y(), c.Z(), props.Mass()))
+    return out
+
+
+def _named_surfaces(gmsh, named_faces: dict[str, list[tuple[float, float, float, float]]],  # noqa: ANN001
+                    ) -> dict[str, list[int]]:
+    """{name: [gmsh surface tags]} of the STEP's named faces, matched by centre of mass
+    and area (gmsh's STEP import does not carry sub-shape names)."""
+    if not named_faces:
+        return {}
+    tags = [t for _, t in gmsh.model.getEntities(2)]
+    centres = np.array([gmsh.model.occ.getCenterOfMass(2, t) for t in tags]).reshape(-1, 3)
+    areas = np.array([gmsh.model.occ.getMass(2, t) for t in tags])
+    out: dict[str, list[int]] = {}
+    for name, faces in named_faces.items():
+        for cx, cy, cz, a in faces:
+            dist = np.linalg.norm(centres - np.array([cx, cy, cz]), axis=1)
+            ok = (dist <= _NAME_MATCH_MM * max(1.0, np.sqrt(a))) & (
+                np.abs(areas - a) <= _NAME_MATCH_AREA_FRACTION * max(a, 1e-12))
+            out.setdefault(name, []).extend(tags[i] for i in np.flatnonzero(ok)
+                                            if tags[i] not in out[name])
+    return {name: t for name, t in out.items() if t}
+
+
+def _surface_triangles(gmsh, tags: list[int], index: Callable[[np.ndarray], np.ndarray],  # noqa: ANN001
+                       ) -> np.ndarray:
+    """(f, 3) corner node indices (rows of the FeaMesh nodes) of surfaces ``tags``."""
+    out = []
+    for tag in tags:
+        types, _, node_tags = gmsh.model.mesh.getElements(2, tag)
+        for etype, nt in zip(types, node_tags, strict=True):
+            per = gmsh.model.mesh.getElementProperties(etype)[3]
+            out.append(index(np.asarray(nt)).reshape(-1, per)[:, :3])
+    tris = np.concatenate(out) if out else np.zeros((0, 3), np.int64)
+    return tris[(tris >= 0).all(axis=1)]
+
+
+def _arrays(gmsh, tet_type: int,  # noqa: ANN001
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Callable[[np.ndarray], np.ndarray]]:
     node_tags, coords, _ = gmsh.model.mesh.getNodes()
     order = np.argsort(node_tags)
     node_tags = np.asarray(node_tags)[order]
@@ -230,7 +358,7 @@ def _arrays(gmsh, tet_type: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  
     remap = np.full(len(nodes), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
     skin = remap[skin]
-    return nodes[used], remap[tets], skin[skin >= 0]
+    return nodes[used], remap[tets], skin[skin >= 0], lambda tags: remap[lookup(tags)]
 
 
 def _physical_tag(gmsh, dim: int, name: str) -> int:  # noqa: ANN001

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ExportFailed
-from .fea import FeaMesh
+from .fea import FeaMesh, named_groups
 from .fea_formats import face_groups_in_regions, fea_files, skin_triangles
 from .fea_surface import surface_tet_mesh
 from .glb_check import glb_report
@@ -49,7 +49,8 @@ def fea_artifacts(fea: FeaMesh, load_case: LoadCase | None) -> tuple[dict[str, b
                                                                        dict[str, Any]]:
     """mesh.msh / mesh.inp / mesh.bdf / mesh.vtu and the group counts."""
     skin = skin_triangles(fea.tets, fea.nodes)
-    groups = face_groups_in_regions(fea.nodes, skin, load_case_regions(load_case))
+    groups = {**named_groups(fea, skin),
+              **face_groups_in_regions(fea.nodes, skin, load_case_regions(load_case))}
     files, counts = fea_files(fea.nodes, fea.tets, groups)
     return files, counts
 
@@ -66,7 +67,9 @@ def stiffness_check(input_mesh: Mesh, fea: FeaMesh, load_case: LoadCase, *,
     try:
         progress("proposal tet mesh", 0.0)
         surface = _proposal_surface(input_mesh, element_size_mm)
-        proposal_mesh = surface_tet_mesh(surface, element_size_mm=element_size_mm)
+        proposal_mesh = surface_tet_mesh(surface, element_size_mm=element_size_mm,
+                                         on_step=lambda _, f: progress("proposal tet mesh",
+                                                                       0.2 * f))
         progress("proposal FE solve", 0.2)
         proposal = static_analysis(proposal_mesh.nodes, proposal_mesh.tets, load_case)
         progress("reconstruction FE solve", 0.6)

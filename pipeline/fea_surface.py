@@ -4,11 +4,13 @@ The always-works FEA route (DESIGN §5: 2–11 s) when a STEP cannot be meshed,
 and the mesher of the design proposal for the stiffness check. The surface
 triangles are kept as the boundary mesh (no CAD, so no exact surface types);
 the interior is grown up to ``element_size_mm``. One closed shell per body.
+gmsh runs in a child process under a wall-clock limit (:mod:`pipeline.gmsh_child`).
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -16,25 +18,44 @@ import numpy as np
 from .errors import ExportFailed
 from .fea import FeaMesh, _arrays, _qualities, _session  # one gmsh session discipline
 from .fea_formats import sicn_histogram
+from .gmsh_child import run_in_child
 from .mesh import Mesh
-from .topology import split_bodies
+from .tolerances import GMSH_TET_TIMEOUT_S
 
 __all__ = ["surface_tet_mesh"]
 
 _TET4 = 4
 
 
-def surface_tet_mesh(surface: Mesh, *, element_size_mm: float, reason: str = "") -> FeaMesh:
+def surface_tet_mesh(surface: Mesh, *, element_size_mm: float, reason: str = "",
+                     on_step: Callable[[str, float], None] | None = None,
+                     timeout_s: float = GMSH_TET_TIMEOUT_S) -> FeaMesh:
     """Linear tet mesh of the closed, outward-wound ``surface`` (mm).
 
     Returns a :class:`FeaMesh` whose ``msh``/``inp``/``vtu`` are empty (the caller
     writes files with groups) and whose ``stats`` say ``source: surface``.
+    ``on_step`` is called at least every ``GMSH_CHILD_PROGRESS_S`` while gmsh works
+    (what it raises kills gmsh and propagates); ``timeout_s`` limits the run (s).
 
     Raises
     ------
     ExportFailed
-        If gmsh cannot recover the surface or fill it.
+        If gmsh cannot recover the surface or fill it within ``timeout_s``.
     """
+    return run_in_child(
+        "pipeline.fea_surface:_surface_tet_mesh_here",
+        {"vertices": np.asarray(surface.vertices), "faces": np.asarray(surface.faces),
+         "element_size_mm": element_size_mm, "reason": reason},
+        timeout_s=timeout_s, label="3D mesh of the surface", on_step=on_step)
+
+
+def _surface_tet_mesh_here(vertices: np.ndarray, faces: np.ndarray, element_size_mm: float,
+                           reason: str, on_step: Callable[[str, float], None] | None = None,
+                           ) -> FeaMesh:
+    """:func:`surface_tet_mesh` in this process (the child's side)."""
+    from .topology import split_bodies
+
+    surface = Mesh(vertices, faces)
     bodies = split_bodies(surface)
 
     def body(tmp: str) -> FeaMesh:
@@ -55,6 +76,8 @@ def surface_tet_mesh(surface: Mesh, *, element_size_mm: float, reason: str = "")
         vols = [t for _, t in gmsh.model.getEntities(3)]
         gmsh.model.addPhysicalGroup(3, vols, name="solid")
         gmsh.model.addPhysicalGroup(2, surfaces, name="skin")
+        if on_step is not None:
+            on_step("gmsh surface fill", 0.0)
         try:
             gmsh.model.mesh.generate(3)
         except Exception as exc:
@@ -62,7 +85,7 @@ def surface_tet_mesh(surface: Mesh, *, element_size_mm: float, reason: str = "")
         sicn = _qualities(gmsh, _TET4)
         if sicn.size == 0:
             raise ExportFailed("gmsh produced no tetrahedra inside the surface.")
-        nodes, tets, skin = _arrays(gmsh, _TET4)
+        nodes, tets, skin, _ = _arrays(gmsh, _TET4)
         stats: dict[str, Any] = {
             "source": "surface", "element_size_mm": element_size_mm, "order": 1,
             "n_tets": int(len(tets)), "n_nodes": int(len(nodes)), "min_sicn": float(sicn.min()),

@@ -19,7 +19,7 @@ from __future__ import annotations
 import json
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import PurePath
 from typing import Any
 
@@ -106,6 +106,23 @@ class LoadCase:
     supports: tuple[Support, ...]
     load_sets: tuple[LoadSet, ...]
     material: Material
+
+    def widened(self, pad_mm: float) -> LoadCase:
+        """The same case with every region grown by ``pad_mm``: boxes on every side,
+        cylinder shells inwards and outwards (a thickness variant's faces moved)."""
+        def grow(r: Region) -> Region:
+            x0, y0, z0, x1, y1, z1 = r.box
+            box = (x0 - pad_mm, y0 - pad_mm, z0 - pad_mm, x1 + pad_mm, y1 + pad_mm, z1 + pad_mm)
+            c = r.cylinder
+            if c is not None:
+                c = replace(c, r_min=max(c.r_min - pad_mm, 0.0), r_max=c.r_max + pad_mm)
+            return replace(r, box=box, cylinder=c)
+
+        return replace(
+            self, supports=tuple(replace(s, region=grow(s.region)) for s in self.supports),
+            load_sets=tuple(replace(ls, loads=tuple(replace(ld, region=grow(ld.region))
+                                                    for ld in ls.loads))
+                            for ls in self.load_sets))
 
     def to_dict(self) -> dict[str, Any]:
         return {"name": self.name, "n_supports": len(self.supports),

@@ -1,11 +1,15 @@
 """Stage 2 — prepare: repair and decimate to a closed, outward-oriented mesh.
 
 Repair and quadric edge-collapse decimation (Garland & Heckbert 1997) are done
-with pymeshlab. The result is checked here rather than trusted: every edge must
-have exactly two faces with opposite winding, no face may intersect another,
-every outer shell must have positive and every cavity negative volume. A failed
-check retries with a gentler decimation and finally keeps the repaired mesh
-undecimated, with a warning.
+with pymeshlab. A mesh larger than ``fit_faces`` is decimated in two steps, first
+to ``fit_faces`` — the copy ideal-geometry detection fits on (``fit_surface``),
+so that it need not decimate the same mesh again — then on to the target.
+
+The result is checked here rather than trusted: every edge must have exactly two
+faces with opposite winding, no face may intersect another, every outer shell
+must have positive and every cavity negative volume. A failed check retries with
+a gentler decimation (from the repaired mesh when the fit copy gave none) and
+finally keeps the repaired mesh undecimated, with a warning.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ReconstructionFailed
+from .ideal.constants import MAX_FIT_FACES
 from .ingest import compact
 from .mesh import Mesh, signed_volume
 from .tolerances import MAX_HOLE_EDGES, MAX_UNDECIMATED_FACES, PREPARE_VOLUME_WARN_FRACTION
@@ -38,18 +43,23 @@ class PrepareResult:
     reference : what the reconstruction is judged against — the input mesh when
         it was closed, else the repaired input (a volume and a two-sided distance
         are not defined for an open surface).
+    fit_surface : the repaired input decimated to ``fit_faces`` (the surface
+        :func:`pipeline.ideal.detect_ideal_geometry` fits primitives on), None when
+        the input had no more faces than that.
     """
 
     mesh: Mesh
     bodies: tuple[Body, ...]
     reference: Mesh
     report: dict[str, Any] = field(default_factory=dict)
+    fit_surface: Mesh | None = None
 
 
 def prepare(
     mesh: Mesh,
     target_faces: int,
     *,
+    fit_faces: int = MAX_FIT_FACES,
     on_step: Callable[[str, float], None] | None = None,
 ) -> PrepareResult:
     """Repair ``mesh`` and decimate it to about ``target_faces`` triangles.
@@ -59,6 +69,7 @@ def prepare(
     mesh : closed (or nearly closed) triangle mesh, mm.
     target_faces : requested triangle count; meshes already at or below it are
         only repaired.
+    fit_faces : size of ``fit_surface`` (meshes above it are decimated through it).
     on_step : optional ``(sub_step, fraction_of_stage)`` callback.
 
     Raises
@@ -87,8 +98,19 @@ def prepare(
             "result is compared against the repaired mesh")
     chosen = repaired
     attempts: list[dict[str, Any]] = []
+    fit_surface = None
+    if repaired.n_faces > fit_faces:
+        _step(on_step, "decimate", 0.1)
+        fit_surface = orient_outward(decimate(repaired, fit_faces))
     if repaired.n_faces > target_faces:
-        decimated, attempts = _decimate_checked(repaired, target_faces, on_step)
+        decimated = None
+        if fit_surface is not None and fit_surface.n_faces > target_faces:
+            # a quadric collapse to the target from the fit copy costs ~0.6 s where one
+            # from a 172k-face input costs 2.7 s (the copy is made anyway)
+            decimated, attempts = _decimate_checked(fit_surface, target_faces, on_step)
+        if decimated is None:
+            decimated, more = _decimate_checked(repaired, target_faces, on_step)
+            attempts += more
         if decimated is None and repaired.n_faces > MAX_UNDECIMATED_FACES:
             raise ReconstructionFailed(
                 f"Decimating the mesh to about {target_faces} faces did not give a closed, "
@@ -107,6 +129,7 @@ def prepare(
     report = {
         "n_faces_in": mesh.n_faces,
         "n_faces_repaired": repaired.n_faces,
+        "n_faces_fit_surface": fit_surface.n_faces if fit_surface is not None else None,
         "n_faces": chosen.n_faces,
         "target_faces": target_faces,
         "decimation_attempts": attempts,
@@ -117,13 +140,14 @@ def prepare(
         "warnings": warnings,
     }
     return PrepareResult(mesh=chosen, bodies=tuple(split_bodies(chosen)), reference=reference,
-                         report=report)
+                         report=report, fit_surface=fit_surface)
 
 
 def _decimate_checked(
     repaired: Mesh, target_faces: int, on_step: Callable[[str, float], None] | None
 ) -> tuple[Mesh | None, list[dict[str, Any]]]:
-    """Decimate with growing targets until the result passes :func:`check_closed_mesh`."""
+    """Decimate with growing targets until the result passes :func:`check_closed_mesh`
+    (None if none does; the attempts for the report)."""
     attempts: list[dict[str, Any]] = []
     for k, mult in enumerate(_TARGET_MULTIPLIERS):
         _step(on_step, "decimate", 0.2 + 0.7 * k / len(_TARGET_MULTIPLIERS))

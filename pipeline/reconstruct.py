@@ -1,54 +1,38 @@
-"""Stage — reconstruct: strategy dispatch and the quality gates of DESIGN §4.
+"""Stage — reconstruct: strategy dispatch over the quality gates of DESIGN §4.
 
-Only the ``faceted`` strategy exists in this release: the prepared mesh as a
-planar-face solid (one face per triangle), coplanar faces merged when that
-keeps the STEP valid. ``auto`` tries the implemented strategies in order and
-records every attempt with its gates and time. A strategy's result is
-accepted only if all gates hold on the *re-read STEP*:
+A strategy is a function ``(ReconstructInputs, Judge, progress) -> (Judged, report)``:
+it builds one or more candidate solids, has each judged (ideal geometry applied,
+STEP written and re-read, gates evaluated; see :mod:`pipeline.gates`) and
+returns the candidate it stands by plus its own report (variants tried, face
+counts, retries). ``auto`` tries the implemented strategies in
+``AUTO_ORDER``; the first whose result passes every gate wins, and every
+attempt is recorded with its gates and time.
 
-- one valid (BRepCheck) closed solid per body, no free edges;
-- positive volume, |volume − input volume| ≤ 3 %;
-- p95 two-sided distance ≤ 1 % of the input bbox diagonal;
-- gmsh can mesh every surface of the STEP.
+Strategies live in their own modules (contract: :mod:`pipeline.strategy`) and
+are listed in ``STRATEGIES``. This module holds ``faceted``: the
+prepared mesh as a planar-face solid (one face per triangle), coplanar faces
+merged when that keeps the STEP valid.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from .brep import (
-    ShapeCheck,
-    check_shape,
-    faceted_solid,
-    fix_orientation,
-    read_step,
-    sewn_solid,
-    tessellate,
-    unify_faces,
-    write_step,
-)
-from .distance import two_sided_distance
-from .errors import NotYetSupported, PipelineError, ReconstructionFailed
-from .fea import surface_mesh_ok
+from .analytical import analytical
+from .brep import ShapeCheck, faceted_solid, fix_orientation, sewn_solid, unify_faces
+from .errors import PipelineError, ReconstructionFailed
+from .gates import Judge, Judged, solid_ok
 from .mesh import Mesh
-from .params import ReconstructParams, Strategy
+from .params import Strategy
+from .polygonal import polygonal
 from .progress import ProgressFn, guard, reraise_if_host
-from .tolerances import (
-    FEA_ELEMENT_SIZE_FRACTION,
-    GATE_MAX_P95_PCT_DIAG,
-    GATE_MAX_VOLUME_DEVIATION_PCT,
-    TESSELLATION_DEFLECTION_FRACTION,
-)
-from .topology import Body
+from .strategy import ReconstructInputs, StrategyFn
 
-__all__ = ["Reconstruction", "reconstruct", "check_supported", "IMPLEMENTED", "AUTO_ORDER"]
-
-#: Strategies this release implements, and the order ``auto`` tries them in.
-IMPLEMENTED = (Strategy.FACETED,)
-AUTO_ORDER = (Strategy.FACETED,)
+__all__ = ["Reconstruction", "ReconstructInputs", "reconstruct",
+           "STRATEGIES", "AUTO_ORDER"]
 
 
 @dataclass(frozen=True)
@@ -60,6 +44,8 @@ class Reconstruction:
     surface : tessellation of the re-read STEP, mm.
     distance : two-sided distance statistics (see :func:`two_sided_distance`).
     report : attempts, gates, face counts, warnings.
+    quad_layout : the quads a polygonal solid was built on (``pipeline.polygonal``
+        ``QuadLayout``), stored with the analysis for variants; None otherwise.
     """
 
     strategy: Strategy
@@ -68,47 +54,30 @@ class Reconstruction:
     surface: Mesh
     distance: dict[str, float]
     report: dict[str, Any] = field(default_factory=dict)
+    quad_layout: Any = None
 
 
-def check_supported(params: ReconstructParams) -> None:
-    """Raise NotYetSupported for options a later release implements."""
-    if params.strategy not in (Strategy.AUTO, *IMPLEMENTED):
-        raise NotYetSupported(
-            f"The '{params.strategy.value}' strategy is not yet supported; "
-            "use 'auto' or 'faceted'.", code="not_yet_supported")
-    if params.thickness_scale != 1.0:
-        raise NotYetSupported("thickness_scale other than 1 is not yet supported.",
-                              code="not_yet_supported")
-
-
-def reconstruct(
-    mesh: Mesh,
-    bodies: Sequence[Body],
-    input_mesh: Mesh,
-    params: ReconstructParams,
-    *,
-    on_step: ProgressFn | None = None,
-) -> Reconstruction:
-    """Try the strategies ``params`` asks for until one passes every gate.
-
-    Parameters
-    ----------
-    mesh, bodies : the prepared (closed, outward) mesh and its bodies.
-    input_mesh : the ingested mesh the result is compared against (mm).
+def reconstruct(inputs: ReconstructInputs, *,
+                on_step: ProgressFn | None = None) -> Reconstruction:
+    """Try the strategies ``inputs.params`` asks for until one passes every gate.
 
     Raises
     ------
-    NotYetSupported  for unimplemented options (before any work).
     ReconstructionFailed  if no strategy passes; the message lists the failed gates.
     """
-    check_supported(params)
+    params = inputs.params
     progress = guard(on_step)
-    order = AUTO_ORDER if params.strategy == Strategy.AUTO else (params.strategy,)
+    order = [s for s in AUTO_ORDER if s in STRATEGIES] if params.strategy == Strategy.AUTO \
+        else [params.strategy]
+    judge = Judge(inputs.reference, len(inputs.bodies), ideal=inputs.ideal,
+                  product_name="to2cad_part")
     attempts: list[dict[str, Any]] = []
-    for strategy in order:
+    for k, strategy in enumerate(order):
         t0 = time.perf_counter()
+        sub = _share(progress, k, len(order), strategy)
         try:
-            result = _STRATEGIES[strategy](mesh, bodies, input_mesh, progress)
+            judged, report = STRATEGIES[strategy](inputs, judge, sub)
+            layout = report.pop("quad_layout", None)
         except PipelineError as exc:
             attempts.append({"strategy": strategy.value, "passed": False, "error": exc.message,
                              "gates": [], "seconds": time.perf_counter() - t0})
@@ -119,94 +88,63 @@ def reconstruct(
                              "error": f"{type(exc).__name__}: {exc}", "gates": [],
                              "seconds": time.perf_counter() - t0})
             continue
-        passed = all(g["passed"] for g in result.report["gates"])
-        attempts.append({"strategy": strategy.value, "passed": passed,
-                         "gates": result.report["gates"], "seconds": time.perf_counter() - t0})
-        if passed:
-            report = dict(result.report, attempts=attempts, chosen=strategy.value)
-            return Reconstruction(result.strategy, result.step, result.check, result.surface,
-                                  result.distance, report)
+        attempts.append({"strategy": strategy.value, "passed": judged.passed,
+                         "gates": judged.gates, "seconds": time.perf_counter() - t0,
+                         "n_faces": judged.check.n_faces,
+                         **({"attempts": report["attempts"]} if "attempts" in report else {})})
+        if judged.passed:
+            assert judged.surface is not None
+            full = dict(report, n_faces=judged.check.n_faces, step_bytes=len(judged.step),
+                        gates=judged.gates, face_groups=judged.face_names,
+                        attempts=attempts, chosen=strategy.value,
+                        warnings=[*report.get("warnings", []), *judged.warnings])
+            return Reconstruction(strategy, judged.step, judged.check, judged.surface,
+                                  judged.distance, full, layout)
     raise ReconstructionFailed(_failure_sentence(attempts))
 
 
-def _faceted(mesh: Mesh, bodies: Sequence[Body], input_mesh: Mesh,
-             progress: ProgressFn) -> Reconstruction:
+def _share(progress: ProgressFn, k: int, n: int, strategy: Strategy) -> ProgressFn:
+    """Progress of strategy ``k`` of ``n``, as sub-steps named ``<strategy> <step>``."""
+    def call(step: str, fraction: float) -> None:
+        progress(f"{strategy.value} {step}", (k + min(max(fraction, 0.0), 1.0)) / n)
+    return call
+
+
+def _faceted(inputs: ReconstructInputs, judge: Judge,
+             progress: ProgressFn) -> tuple[Judged, dict[str, Any]]:
     """Faceted solid; candidates in order of preference, judged after a STEP round trip.
 
     1. the topological build with coplanar faces merged (fewest faces);
     2. the same build, one face per triangle (merging can break validity);
     3. the triangles sewn with BRepBuilderAPI_Sewing (if the direct build fails).
     """
+    mesh, bodies = inputs.mesh, inputs.bodies
     warnings: list[str] = []
     progress("build", 0.0)
     built = fix_orientation(faceted_solid(mesh, bodies))
-    n_built = mesh.n_faces
     progress("unify", 0.1)
     candidates: list[tuple[str, Callable[[], Any]]] = [
         ("merged coplanar faces", lambda: unify_faces(built)),
         ("one face per triangle", lambda: built),
         ("sewn triangles", lambda: fix_orientation(sewn_solid(mesh, bodies))),
     ]
-    chosen = None
+    chosen: tuple[str, Judged] | None = None
     for k, (label, make) in enumerate(candidates):
-        shape = make()
-        progress("step write", 0.2 + 0.2 * k)
-        step = write_step(shape, product_name="to2cad_faceted")
-        progress("re-read", 0.3 + 0.2 * k)
-        reread = read_step(step)
-        progress("check", 0.35 + 0.2 * k)
-        check = check_shape(reread)
-        if chosen is None or _solid_ok(check, len(bodies)):
-            chosen = (label, step, reread, check)
-        if _solid_ok(check, len(bodies)):
+        progress(f"judge {label}", 0.2 + 0.25 * k)
+        judged = judge(make(), full=False)
+        if chosen is None or solid_ok(judged.check, len(bodies)):
+            chosen = (label, judged)
+        if solid_ok(judged.check, len(bodies)):
             break
         warnings.append(f"{label}: the STEP did not re-read as {len(bodies)} valid closed "
-                        f"solid(s) (valid={check.valid}, solids={check.n_solids}, "
-                        f"free edges={check.n_free_edges})")
+                        f"solid(s) (valid={judged.check.valid}, solids={judged.check.n_solids}, "
+                        f"free edges={judged.check.n_free_edges})")
     assert chosen is not None
-    label, step, reread, check = chosen
-    progress("tessellate", 0.8)
-    diag = input_mesh.bbox_diagonal_mm
-    surface = tessellate(reread, TESSELLATION_DEFLECTION_FRACTION * diag)
-    progress("distance", 0.83)
-    distance = two_sided_distance(input_mesh, surface)
-    progress("gmsh surface gate", 0.9)
-    gmsh_ok, gmsh_msg = surface_mesh_ok(step, FEA_ELEMENT_SIZE_FRACTION * diag)
-    gates = _gates(check, len(bodies), input_mesh, distance, gmsh_ok, gmsh_msg)
-    report = {
-        "variant": label,
-        "n_faces_before_merge": n_built,
-        "n_faces": check.n_faces,
-        "step_bytes": len(step),
-        "gates": gates,
-        "warnings": warnings,
-    }
-    return Reconstruction(Strategy.FACETED, step, check, surface, distance, report)
-
-
-def _solid_ok(check: ShapeCheck, n_bodies: int) -> bool:
-    return check.valid and check.closed and check.n_solids == n_bodies
-
-
-def _gates(check: ShapeCheck, n_bodies: int, input_mesh: Mesh, distance: dict[str, float],
-           gmsh_ok: bool, gmsh_msg: str) -> list[dict[str, Any]]:
-    v_in = abs(input_mesh.volume_mm3)
-    dev = 100.0 * (check.volume_mm3 - v_in) / v_in
-    return [
-        _gate("valid_solid", check.valid, check.valid, True),
-        _gate("solids_per_body", check.n_solids == n_bodies, check.n_solids, n_bodies),
-        _gate("no_free_edges", check.closed, check.n_free_edges, 0),
-        _gate("positive_volume", check.volume_mm3 > 0, check.volume_mm3, "> 0"),
-        _gate("volume_deviation_pct", abs(dev) <= GATE_MAX_VOLUME_DEVIATION_PCT, dev,
-              GATE_MAX_VOLUME_DEVIATION_PCT),
-        _gate("p95_pct_diag", distance["p95_pct_diag"] <= GATE_MAX_P95_PCT_DIAG,
-              distance["p95_pct_diag"], GATE_MAX_P95_PCT_DIAG),
-        _gate("gmsh_surface_mesh", gmsh_ok, gmsh_msg, True),
-    ]
-
-
-def _gate(name: str, passed: bool, value: Any, limit: Any) -> dict[str, Any]:
-    return {"name": name, "passed": bool(passed), "value": value, "limit": limit}
+    label, _ = chosen
+    progress("gates", 0.85)
+    judged = judge.finish(chosen[1])
+    report = {"variant": label, "n_faces_before_merge": mesh.n_faces, "warnings": warnings}
+    return judged, report
 
 
 def _failure_sentence(attempts: list[dict[str, Any]]) -> str:
@@ -221,4 +159,9 @@ def _failure_sentence(attempts: list[dict[str, Any]]) -> str:
     return "No strategy produced a solid that passes the quality gates — " + "; ".join(parts) + "."
 
 
-_STRATEGIES: dict[Strategy, Callable[..., Reconstruction]] = {Strategy.FACETED: _faceted}
+#: Implemented strategies.
+STRATEGIES: dict[Strategy, StrategyFn] = {Strategy.ANALYTICAL: analytical,
+                                          Strategy.FACETED: _faceted,
+                                          Strategy.POLYGONAL: polygonal}
+#: The order ``auto`` tries strategies in (those not implemented are passed over).
+AUTO_ORDER = (Strategy.ANALYTICAL, Strategy.POLYGONAL, Strategy.FACETED)

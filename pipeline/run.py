@@ -9,39 +9,56 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 from typing import Any
 
-from .errors import ExportFailed, NotYetSupported, PipelineError, ReconstructionFailed
+import numpy as np
+
+from .analysis_store import analysis_to_bytes
+from .decompose import decompose
+from .errors import ExportFailed, PipelineError, ReconstructionFailed
 from .export import export
 from .fea_check import fea_sizing, verify_extras
 from .glb_check import preview_ghost
-from .ingest import ingest
+from .ideal import IdealGeometry, detect_ideal_geometry, grown_with_walls, hole_cuts, on_primitives
+from .ingest import IngestResult, ingest
 from .loadcase import LoadCase, parse_load_case
-from .medial.stage import MEDIAL_NPZ, SKELETON_PLY, run_medial
+from .medial.axis import MedialAxis, axis_to_npz, skeleton_ply
+from .medial.stage import MEDIAL_NPZ, SKELETON_PLY, MedialStage, run_medial
+from .mesh import Mesh
 from .params import ReconstructParams
-from .prepare import prepare
+from .polygonal.quadmesh import QuadLayout
+from .prepare import PrepareResult, prepare
 from .progress import ProgressAbort, guard, reraise_if_host
-from .reconstruct import check_supported, reconstruct
+from .reconstruct import reconstruct
 from .report_html import render_report_html
+from .strategy import ReconstructInputs
+from .thicken import scaled_shape
 from .verify import build_report, report_json
 
-__all__ = ["STAGES", "JobInputs", "PipelineOutput", "run_pipeline", "ARTIFACT_NAMES"]
+__all__ = ["STAGES", "VARIANT_STAGES", "JobInputs", "PipelineOutput", "Analysis",
+           "run_pipeline", "run_variant", "ARTIFACT_NAMES"]
 
-STAGES = ("ingest", "prepare", "medial", "reconstruct", "export", "verify")
+STAGES = ("ingest", "prepare", "medial", "decompose", "reconstruct", "export", "verify")
+#: the stages a variant job re-runs from a stored Analysis
+VARIANT_STAGES = ("reconstruct", "export", "verify")
+#: a thickness variant's load-case regions grow by |s − 1| × this percentile of the
+#: medial radii (its faces moved by (s − 1) r: the motor mount's 1.25 variant had 3 of
+#: its 4 flange loads in no region, its flange face 0.5 mm above the 1 mm thin boxes)
+LOAD_REGION_PAD_RADIUS_PERCENTILE = 95
 ARTIFACT_NAMES = ("model.step", "preview.glb", "mesh.msh", "mesh.inp", "mesh.bdf", "mesh.vtu",
                   "report.json", "report.html",
                   SKELETON_PLY, MEDIAL_NPZ)
 
 # Share of the overall progress each stage covers (sums to 1), measured on corpus cases.
-_WEIGHTS = {"ingest": 0.03, "prepare": 0.06, "medial": 0.06, "reconstruct": 0.5, "export": 0.3,
-            "verify": 0.05}
+_WEIGHTS = {"ingest": 0.03, "prepare": 0.06, "medial": 0.06, "decompose": 0.02,
+            "reconstruct": 0.48, "export": 0.3, "verify": 0.05}
 
 
 @dataclass(frozen=True)
 class JobInputs:
-    """One job's input files (bytes); the optional ones are for later releases."""
+    """One job's input files (bytes)."""
 
     model: bytes
     model_filename: str = "model.stl"
@@ -52,10 +69,35 @@ class JobInputs:
 
 @dataclass(frozen=True)
 class PipelineOutput:
-    """Artifacts by file name (see ``ARTIFACT_NAMES``) and the report (= report.json)."""
+    """Artifacts by file name (see ``ARTIFACT_NAMES``) and the report (= report.json).
+
+    state : the run's :class:`Analysis` as bytes (``pipeline.analysis_store``), kept by
+        the caller so a variant can start from it; not a user artifact (None from
+        :func:`run_variant`, whose analysis is its parent's).
+    """
 
     artifacts: Mapping[str, bytes]
     report: Mapping[str, Any]
+    state: bytes | None = None
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """What the stages before ``reconstruct`` produced, for one input.
+
+    A variant job (new strategy, thickness scale, sizes) starts from a stored
+    ``Analysis`` and re-runs only reconstruct → export → verify; when the job was built
+    by the polygonal strategy, the variant starts from its quad layout too.
+    """
+
+    ingested: IngestResult
+    prepared: PrepareResult
+    medial: MedialStage
+    ideal: IdealGeometry
+    decomposition: Any = None
+    stages: Mapping[str, Any] = field(default_factory=dict)  # timings of the stages above
+    #: the quads of the job's polygonal solid (on ``medial.surface``), for its variants
+    quad_layout: QuadLayout | None = None
 
 
 def run_pipeline(
@@ -64,7 +106,7 @@ def run_pipeline(
     *,
     on_progress: Callable[[str, float], None] | None = None,
 ) -> PipelineOutput:
-    """Run ingest → prepare → medial → reconstruct → export → verify.
+    """Run ingest → prepare → medial → decompose → reconstruct → export → verify.
 
     ``on_progress(stage, overall_fraction)`` is called at each stage start and
     at sub-steps (``stage`` is then ``"<stage>: <sub-step>"``); whatever it
@@ -72,84 +114,233 @@ def run_pipeline(
 
     Raises
     ------
-    InvalidInput / NotYetSupported
-        Bad input or an option of a later release (before any work).
+    InvalidInput
+        Bad input or a bad load case (before any work).
     ReconstructionFailed / ExportFailed
         No strategy passed the gates, or writing an output failed.
     """
-    _refuse_later_options(inputs, params)
-    load_case = None if inputs.load_case is None else parse_load_case(
-        inputs.load_case, model_filename=inputs.model_filename)
+    load_case = _load_case(inputs)
     tracker = _Tracker(guard(on_progress))
     try:
-        return _run(inputs, params, load_case, tracker)
+        analysis = _analyse(inputs, params, tracker)
+        output, layout = _build(analysis, params, load_case, tracker)
     except ProgressAbort as abort:
         raise abort.original from None
+    return replace(output, state=analysis_to_bytes(replace(analysis, quad_layout=layout)))
 
 
-def _run(inputs: JobInputs, params: ReconstructParams, load_case: LoadCase | None,
-         tracker: _Tracker) -> PipelineOutput:
+def run_variant(
+    analysis: Analysis,
+    inputs: JobInputs,
+    params: ReconstructParams,
+    on_progress: Callable[[str, float], None] | None = None,
+) -> PipelineOutput:
+    """Re-run reconstruct → export → verify from a stored ``analysis`` with new ``params``.
+
+    ``inputs`` are the original job's (for the load case); ``params`` must keep the
+    options the analysis was computed with (units, island threshold, target faces, MAT
+    method) — the caller checks that. Progress fractions cover the three stages only.
+    Raises as :func:`run_pipeline` does.
+    """
+    load_case = _load_case(inputs)
+    tracker = _Tracker(guard(on_progress), stages=VARIANT_STAGES)
+    try:
+        output, _ = _build(analysis, params, load_case, tracker)
+    except ProgressAbort as abort:
+        raise abort.original from None
+    report = dict(output.report)
+    report["variant_of_analysis"] = {"reused_stages": list(analysis.stages),
+                                     "stages": dict(analysis.stages)}
+    artifacts = dict(output.artifacts, **{"report.json": report_json(report)})
+    return PipelineOutput(artifacts=MappingProxyType(artifacts),
+                          report=MappingProxyType(report))
+
+
+def _load_case(inputs: JobInputs) -> LoadCase | None:
+    if inputs.load_case is None:
+        return None
+    return parse_load_case(inputs.load_case, model_filename=inputs.model_filename)
+
+
+def _analyse(inputs: JobInputs, params: ReconstructParams, tracker: _Tracker) -> Analysis:
     with tracker.stage("ingest", ReconstructionFailed):
         ingested = ingest(inputs.model, inputs.model_filename, params)
+        design_space = _optional_mesh(inputs.design_space, "design_space", params)
+        non_design = _optional_mesh(inputs.non_design, "non_design", params)
     with tracker.stage("prepare", ReconstructionFailed):
         prepared = prepare(ingested.mesh, params.target_faces, on_step=tracker.sub("prepare"))
     with tracker.stage("medial", ReconstructionFailed):
         medial = run_medial(prepared.reference, params.mat_method,
                             on_step=tracker.sub("medial"))
+    with tracker.stage("decompose", ReconstructionFailed):
+        ideal = detect_ideal_geometry(prepared.reference, design_space=design_space,
+                                      non_design=non_design, fit_surface=prepared.fit_surface,
+                                      on_step=tracker.sub("decompose"))
+        tracker.sub("decompose")("sheets and struts", 0.9)
+        decomposition = decompose(medial.axis)
+    return Analysis(ingested, prepared, medial, ideal, decomposition, dict(tracker.stages))
+
+
+def _decomposition_report(analysis: Analysis) -> dict[str, Any]:
+    dec = analysis.decomposition
+    return dict(dec.report) if dec is not None else {}
+
+
+def _optional_mesh(data: bytes | None, role: str, params: ReconstructParams) -> Mesh | None:
+    """The design-space / non-design mesh of a job, in mm (None if not given)."""
+    if data is None:
+        return None
+    return ingest(data, f"{role}.stl", params).mesh
+
+
+@dataclass(frozen=True)
+class _Shape:
+    """What the reconstruction covers: the prepared input, or its thickness-scaled version.
+
+    prepared : mesh/bodies to build, reference to judge against (``build_report`` takes
+    its volume deviation from ``prepared.reference``); axis / surface : the medial axis
+    (radii × s) and the MAT surface it indexes; artifacts : skeleton.ply / medial.npz of
+    ``axis``; ideal : the ideal geometry to apply (holes grown with the walls when the
+    shape was rebuilt from the balls,
+    :func:`pipeline.ideal.grown_with_walls`); decomposition : sheets and struts of
+    ``axis``; report : report.json's
+    ``thickness_scale`` section (None when s = 1); quad_layout : the analysis's quad
+    layout moved onto this shape (None without one).
+    """
+
+    prepared: PrepareResult
+    axis: MedialAxis
+    surface: Mesh | None
+    artifacts: Mapping[str, bytes]
+    ideal: IdealGeometry
+    decomposition: Any = None
+    report: dict[str, Any] | None = None
+    warnings: tuple[str, ...] = ()
+    quad_layout: QuadLayout | None = None
+
+
+def _shape_to_cover(analysis: Analysis, params: ReconstructParams,
+                    on_step: Callable[[str, float], None]) -> _Shape:
+    prepared, medial = analysis.prepared, analysis.medial
+    scale = params.thickness_scale
+    if scale == 1.0:
+        return _Shape(prepared, medial.axis, medial.surface, medial.artifacts,
+                      analysis.ideal, analysis.decomposition, quad_layout=analysis.quad_layout)
+    if medial.surface is None:
+        raise ReconstructionFailed("thickness_scale needs the medial stage's surface, "
+                                   "which this analysis does not have.")
+    # ideal geometry keeps its size: holes their diameter, flanges their plane
+    pinned = on_primitives(medial.surface.vertices, analysis.ideal)
+    grown = grown_with_walls(analysis.ideal, scale)
+    scaled = scaled_shape(medial.surface, medial.axis, scale, params.target_faces,
+                          pinned=pinned, holes=hole_cuts(grown), on_step=on_step)
+    # Pinned, a hole's wall stays as it was (the walls around it blend to it); rebuilt
+    # from the balls, it runs through the whole grown wall. Cutting the grown extent
+    # into a pinned hole reached past it and broke the knuckle's solid.
+    ideal = grown if scaled.surface is None else analysis.ideal
+    input_volume = abs(prepared.reference.volume_mm3)
+    scaled_volume = abs(scaled.prepared.reference.volume_mm3)
+    report = {**{k: v for k, v in scaled.report.items() if k != "warnings"},
+              "input_volume_mm3": input_volume,
+              "scaled_reference_volume_mm3": scaled_volume,
+              "scaled_reference_volume_change_pct": 100.0 * (scaled_volume / input_volume - 1.0)
+              if input_volume else None}
+    judged = replace(prepared, mesh=scaled.prepared.mesh, bodies=scaled.prepared.bodies,
+                     reference=scaled.prepared.reference)
+    artifacts = {SKELETON_PLY: skeleton_ply(scaled.axis), MEDIAL_NPZ: axis_to_npz(scaled.axis)}
+    # the sheets' radius fields scale with the axis (a cheap re-run on the scaled radii)
+    decomposition = decompose(scaled.axis) if analysis.decomposition is not None else None
+    layout = None
+    if analysis.quad_layout is not None and scaled.surface is not None:
+        on_step("carry quad layout", 0.1)
+        layout = analysis.quad_layout.carried(medial.surface, scaled.surface)
+    return _Shape(judged, scaled.axis, scaled.surface, artifacts, ideal, decomposition,
+                  report, tuple(scaled.report.get("warnings", ())), layout)
+
+
+def _build(analysis: Analysis, params: ReconstructParams, load_case: LoadCase | None,
+           tracker: _Tracker) -> tuple[PipelineOutput, QuadLayout | None]:
+    """reconstruct → export → verify; the output and the quad layout of a polygonal
+    solid (None for the other strategies)."""
+    ingested, medial = analysis.ingested, analysis.medial
     with tracker.stage("reconstruct", ReconstructionFailed):
-        recon = reconstruct(prepared.mesh, prepared.bodies, prepared.reference, params,
-                            on_step=tracker.sub("reconstruct"))
+        shape = _shape_to_cover(analysis, params, tracker.sub("reconstruct"))
+        prepared = shape.prepared
+        recon = reconstruct(ReconstructInputs(
+            mesh=prepared.mesh, bodies=prepared.bodies, reference=prepared.reference,
+            params=params, medial=shape.axis, mat_surface=shape.surface,
+            ideal=shape.ideal, decomposition=shape.decomposition,
+            quad_layout=shape.quad_layout),
+            on_step=tracker.sub("reconstruct"))
+    if load_case is not None and shape.report is not None:
+        # The variant's faces moved by up to (s − 1) r: its regions follow them.
+        pad = abs(params.thickness_scale - 1.0) * float(
+            np.percentile(medial.axis.radii, LOAD_REGION_PAD_RADIUS_PERCENTILE))
+        load_case = load_case.widened(pad)
+        shape.report["load_regions_widened_mm"] = pad
     with tracker.stage("export", ExportFailed):
         sizing = fea_sizing(prepared.mesh, params.fea_element_size_mm,
-                            medial_radii=medial.axis.radii)
+                            medial_radii=shape.axis.radii)
         exported = export(recon.step, recon.surface, ingested.mesh,
                           ghost_mesh=preview_ghost(ingested.raw_mesh),
                           fea_order=params.fea_order,
                           fea_element_size_mm=sizing["sizing"]["element_size_mm"],
-                          skeleton=medial.axis, on_step=tracker.sub("export"))
+                          skeleton=shape.axis, fallback_surface=prepared.mesh,
+                          on_step=tracker.sub("export"))
     with tracker.stage("verify", ExportFailed):
         # The verify stage's own time is measured up to here; report.json carries it.
         tracker.stages["verify"] = {"seconds": 0.0}
         t0 = time.perf_counter()
         extras = verify_extras(ingested.mesh, exported.fea, exported.artifacts["preview.glb"],
                                load_case, sizing, on_step=tracker.sub("verify"))
+        extra = {**extras.report, "ideal_geometry": analysis.ideal.report,
+                 "decomposition": _decomposition_report(analysis)}
+        if shape.report is not None:
+            extra["thickness_scale"] = _scale_report(shape.report, recon.check.volume_mm3)
         report = build_report(params, ingested, prepared, recon, exported, tracker.stages,
-                              extra=extras.report, extra_warnings=extras.warnings,
-                              medial=medial.report)
+                              extra=extra,
+                              extra_warnings=[*extras.warnings, *shape.warnings],
+                              medial=medial.report,
+                              compared_against=None if shape.report is None
+                              else "thickness_scaled_input")
         report["stages"]["verify"]["seconds"] = time.perf_counter() - t0
         page = render_report_html(report, input_mesh=ingested.mesh, reconstruction=recon.surface,
                                   energy_skin=extras.energy_skin,
-                                  skeleton=(medial.axis.centers, medial.axis.radii))
-        artifacts = {"model.step": recon.step, **exported.artifacts, **medial.artifacts,
+                                  skeleton=(shape.axis.centers, shape.axis.radii))
+        artifacts = {"model.step": recon.step, **exported.artifacts, **shape.artifacts,
                      **extras.artifacts,
                      "report.json": report_json(report), "report.html": page}
     tracker.progress("done", 1.0)
-    return PipelineOutput(artifacts=MappingProxyType(artifacts), report=MappingProxyType(report))
+    return (PipelineOutput(artifacts=MappingProxyType(artifacts), report=MappingProxyType(report)),
+            recon.quad_layout)
 
 
-def _refuse_later_options(inputs: JobInputs, params: ReconstructParams) -> None:
-    check_supported(params)
-    for name in ("design_space", "non_design"):
-        if getattr(inputs, name) is not None:
-            raise NotYetSupported(f"The '{name}' input is not yet supported.",
-                                  code="not_yet_supported")
+def _scale_report(section: dict[str, Any], volume_mm3: float) -> dict[str, Any]:
+    """The ``thickness_scale`` section with the result's volume change vs the input."""
+    input_volume = section["input_volume_mm3"]
+    change = 100.0 * (volume_mm3 / input_volume - 1.0) if input_volume else None
+    return {**section, "volume_mm3": volume_mm3, "volume_change_vs_input_pct": change}
 
 
 class _Tracker:
     """Stage timing, overall-fraction progress and error conversion."""
 
-    def __init__(self, progress: Callable[[str, float], None]) -> None:
+    def __init__(self, progress: Callable[[str, float], None], *,
+                 stages: tuple[str, ...] = STAGES) -> None:
         self.progress = progress
         self.stages: dict[str, dict[str, Any]] = {}
         self._steps: list[tuple[str, float]] = []  # (sub-step, start time) of the open stage
         self._start: dict[str, float] = {}
+        self._width: dict[str, float] = {}
+        total = sum(_WEIGHTS[name] for name in stages)
         acc = 0.0
-        for name in STAGES:
+        for name in stages:
             self._start[name] = acc
-            acc += _WEIGHTS[name]
+            self._width[name] = _WEIGHTS[name] / total
+            acc += self._width[name]
 
     def sub(self, stage: str) -> Callable[[str, float], None]:
-        base, width = self._start[stage], _WEIGHTS[stage]
+        base, width = self._start[stage], self._width[stage]
 
         def call(step: str, fraction: float) -> None:
             self._steps.append((step, time.perf_counter()))

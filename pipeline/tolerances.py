@@ -62,6 +62,26 @@ FEA_MIN_SIZE_FRACTION: float = 0.25
 FEA_MIN_SICN_ORDER2: float = 0.0
 #: Run gmsh's Netgen optimiser when the linear mesh's min SICN is below this.
 FEA_NETGEN_BELOW_SICN: float = 0.1
+#: Wall-clock limit (s) of one gmsh child process (pipeline/gmsh_child.py) making
+#: the FEA tet mesh of a STEP or of a surface, start-up and file writing included.
+#: Normal corpus FEA meshes (<= FEA_MAX_TETS) take 3-30 s on the 2-core box (export
+#: stages in docs/benchmarks.md: 4.6-32.6 s with the GLB); 300 s is ~10x the slowest,
+#: and the three gmsh tries of export() (STEP, tessellation, prepared mesh) stay
+#: within half the worker's 1800 s soft time limit.
+GMSH_TET_TIMEOUT_S: float = 300.0
+#: ... of the 2D surface-mesh gate of every candidate STEP (pipeline/gates.py; at the
+#: default size, normally under 5 s).
+GMSH_SURFACE_TIMEOUT_S: float = 120.0
+#: gmsh's ``Mesh.MaxRetries`` (default 10): how often a surface whose boundary
+#: cannot be recovered is meshed again after splitting the crossing curve segments.
+#: Each retry goes through ~10 deeper split levels; on the faceted michell hub STEP
+#: (three sliver planes, their 1D meshes cross) 10 retries ran > 200 s in the 2D
+#: mesh, 2 retries gave up after ~2 s (the FEA mesh then fills a surface instead).
+GMSH_MAX_RETRIES: int = 2
+#: The parent checks whether its gmsh child has finished this often (s) ...
+GMSH_CHILD_POLL_S: float = 0.05
+#: ... and calls the progress callback (cancellation, time limits) this often (s).
+GMSH_CHILD_PROGRESS_S: float = 1.0
 
 # --- medial axis (pipeline/medial, DESIGN §3.3) ----------------------------------
 #: Shrinking ball: masbcpp's "denoise preserve" angle (degrees). A ball whose
@@ -70,15 +90,20 @@ MAT_DENOISE_PRESERVE_DEG: float = 20.0
 #: Shrinking ball convergence: a sample less than this fraction of r inside the
 #: ball counts as on it (masbcpp's delta_convergence, relative). The radius is then
 #: at most 0.3 % too large; the slack lets the disk bounds of the kd-tree prune
-#: the leaves a tube's ball touches all around (~2x faster at 1M torus samples).
+#: the leaves a tube's ball touches all around (1M torus samples: 11 CPU-s at 3e-3,
+#: 18 at 1e-3, 26 at 3e-4; the plate's cost does not depend on it).
 MAT_CONVERGENCE_FRACTION: float = 3e-3
 #: Shrinking ball warm start: every k-th point is solved first from the cold radius.
 MAT_WARM_STRIDE: int = 16
 #: Shrinking ball warm start: levels are added (every k-th of every k-th …) until
 #: at most this many points are solved from the cold radius.
 MAT_COLD_MAX_POINTS: int = 4096
-#: Warm-start radius = this × the radius of the nearest first-pass point.
+#: Warm-start radius = this × the larger radius of the two solved points that
+#: bracket a point in kd-tree order (its spatial neighbours).
 MAT_WARM_START_FACTOR: float = 1.5
+#: Shrinking ball: a start ball that is already empty is grown by this factor
+#: (up to the cold radius) and the search redone.
+MAT_REGROW_FACTOR: float = 4.0
 #: Samples closer than this fraction of the bbox diagonal to the ball's own point
 #: are ignored (duplicates from sharp-edge normal splitting).
 MAT_COINCIDENT_FRACTION: float = 1e-9
@@ -87,6 +112,14 @@ MAT_QHULL_JITTER_FRACTION: float = 1e-7
 #: Regularisation: medial points whose spokes make a smaller angle are removed
 #: (masbcpp uses 20–32 degrees).
 MAT_MIN_SEPARATION_DEG: float = 25.0
+#: Regularisation, global importance (pipeline/medial/importance.py): a ball whose
+#: contacts all lie within geodesic min(this × r, cap) of its sample is removed
+#: (a sheet ball's contacts are >= 2 r apart plus twice the rim distance, a
+#: tube ball's π r; a voxel-step fringe ball's about 2 r).
+MAT_IMPORTANCE_MIN_RATIO: float = 2.5
+#: ... the cap, × the median input edge: contacts farther apart than this always
+#: keep the ball (large parts keep their bisector sheets; bounds the search).
+MAT_IMPORTANCE_CAP_EDGE_FRACTION: float = 6.0
 
 # --- FEA mesh sizing, load cases, stiffness check (issue 6) -----------------------
 #: Elements through the thinnest wall (DESIGN §3.7): size = wall / this.

@@ -49,16 +49,25 @@ class EdgeStats:
 
 def edge_stats(faces: np.ndarray) -> EdgeStats:
     """Count boundary / non-manifold / misoriented edges of (m, 3) int faces."""
+    faces = np.asarray(faces, dtype=np.int64)
     directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    undirected = np.sort(directed, axis=1)
-    uniq, inverse, counts = np.unique(
-        undirected, axis=0, return_inverse=True, return_counts=True
-    )
-    forward = (directed[:, 0] < directed[:, 1]).astype(np.int64)
-    n_forward = np.bincount(inverse.ravel(), weights=forward, minlength=len(uniq))
+    if len(directed) == 0:
+        return EdgeStats(n_edges=0, n_boundary=0, n_nonmanifold=0, n_misoriented=0)
+    # one int64 key per undirected edge and a sort: numpy 2.4's np.unique(axis=0) took
+    # 0.3-0.6 s on a 172k-face mesh, this ~0.03 s (same counts)
+    lo, hi = directed.min(axis=1), directed.max(axis=1)
+    key = lo * (int(hi.max()) + 1) + hi
+    order = np.argsort(key, kind="stable")
+    srt = key[order]
+    start = np.ones(len(srt), bool)
+    start[1:] = srt[1:] != srt[:-1]
+    starts = np.flatnonzero(start)
+    counts = np.diff(np.append(starts, len(srt)))
+    forward = (directed[:, 0] < directed[:, 1]).astype(np.int64)[order]
+    n_forward = np.add.reduceat(forward, starts)
     manifold = counts == 2
     return EdgeStats(
-        n_edges=int(len(uniq)),
+        n_edges=int(len(starts)),
         n_boundary=int((counts == 1).sum()),
         n_nonmanifold=int((counts > 2).sum()),
         n_misoriented=int((manifold & (n_forward != 1)).sum()),

@@ -37,9 +37,15 @@ def build_report(
     medial: dict[str, Any] | None = None,
     extra: dict[str, Any] | None = None,
     extra_warnings: list[str] | None = None,
+    compared_against: str | None = None,
 ) -> dict[str, Any]:
     """The report dict (JSON-ready) of one pipeline run (``medial``: the medial stage's
-    report, see :func:`pipeline.medial.stage.run_medial`)."""
+    report, see :func:`pipeline.medial.stage.run_medial`).
+
+    ``prepared.reference`` is what the volume deviation is taken against: the input,
+    the repaired input, or with ``thickness_scale`` != 1 the thickness-scaled shape
+    (``compared_against`` then names it, e.g. ``"thickness_scaled_input"``).
+    """
     input_volume = abs(prepared.reference.volume_mm3)
     volume = recon.check.volume_mm3
     warnings = [
@@ -61,8 +67,8 @@ def build_report(
         "n_solids": recon.check.n_solids,
         "volume_mm3": volume,
         "input_volume_mm3": input_volume,
-        "compared_against": "input" if prepared.report.get("input_closed", True)
-        else "repaired_input",
+        "compared_against": compared_against or (
+            "input" if prepared.report.get("input_closed", True) else "repaired_input"),
         "volume_deviation_pct": 100.0 * (volume - input_volume) / input_volume,
         "distance": dict(recon.distance),
         "bbox_mm": {"min": bbox[0].tolist(), "max": bbox[1].tolist(),

@@ -89,3 +89,24 @@ def test_run_pipeline_refuses_a_bad_load_case_before_any_work(box_stl):
         run_pipeline(JobInputs(model=box_stl, load_case=b'{"loads": []}'), ReconstructParams(),
                      on_progress=lambda s, f: calls.append(s))
     assert info.value.code == "invalid_load_case" and calls == []
+
+
+def test_widened_grows_every_region_and_keeps_the_rest() -> None:
+    from pipeline.loadcase import Cylinder, Load, LoadCase, LoadSet, Material, Region, Support
+
+    ring = Region((2.0, 2.0, -0.5, 22.0, 22.0, 0.5),
+                  Cylinder((12.0, 12.0, 0.0), (0.0, 0.0, 1.0), 4.5, 10.0), (0.0, 0.0, -1.0))
+    face = Region((55.5, 30.0, 39.5, 63.5, 38.0, 40.5))
+    case = LoadCase("c", (Support(ring),), (LoadSet("LC1", (Load(face, (0.0, 800.0, 0.0)),)),),
+                    Material(70000.0, 0.33))
+    wide = case.widened(0.75)
+    support, load = wide.supports[0].region, wide.load_sets[0].loads[0]
+    assert support.box == (1.25, 1.25, -1.25, 22.75, 22.75, 1.25)
+    assert support.cylinder is not None
+    assert (support.cylinder.r_min, support.cylinder.r_max) == (3.75, 10.75)
+    assert support.facing == (0.0, 0.0, -1.0) and load.force_N == (0.0, 800.0, 0.0)
+    assert load.region.box == (54.75, 29.25, 38.75, 64.25, 38.75, 41.25)
+    # a face moved 0.6 mm up out of the thin box is inside the widened one
+    moved = np.array([[60.0, 34.0, 41.1]])
+    assert not face.contains(moved)[0] and load.region.contains(moved)[0]
+    assert case.widened(0.0) == case

@@ -1,4 +1,5 @@
-"""Two real TO results end to end through run_pipeline, asserting the DESIGN §4 gates."""
+"""Two real TO results end to end through run_pipeline (``auto``), asserting the DESIGN §4
+gates: analytical refuses them with a reason, polygonal wins with B-spline patches."""
 
 from __future__ import annotations
 
@@ -24,9 +25,13 @@ def test_corpus_case_passes_gates(case):
                        on_progress=lambda s, f: stages.append(s))
     r = out.report
     assert set(out.artifacts) == set(ARTIFACT_NAMES)
-    assert r["strategy"] == "faceted" and r["valid_solid"] is True
-    assert r["n_solids"] == 1 and r["faces_by_type"].keys() == {"plane"}
-    assert 0 < r["n_faces"] <= 3000 * 2.5
+    assert r["strategy"] == "polygonal" and r["valid_solid"] is True
+    assert r["n_solids"] == 1 and "bspline" in r["faces_by_type"]
+    assert set(r["faces_by_type"]) <= {"bspline", "plane", "cylinder"}
+    assert 0 < r["n_faces"] <= 300  # measured 46-62 (knuckle), 82-84 (motor mount)
+    first, won = r["attempts"][0], r["attempts"][-1]
+    assert first["strategy"] == "analytical" and not first["passed"] and first["error"]
+    assert won["strategy"] == "polygonal" and won["passed"]
     assert abs(r["volume_deviation_pct"]) <= GATE_MAX_VOLUME_DEVIATION_PCT
     assert r["distance"]["p95_pct_diag"] <= GATE_MAX_P95_PCT_DIAG
     assert all(g["passed"] for g in r["gates"])

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from pipeline.errors import InvalidInput, NotYetSupported
+from pipeline.errors import InvalidInput
 from pipeline.params import ReconstructParams
 from pipeline.run import ARTIFACT_NAMES, STAGES, JobInputs, PipelineOutput, run_pipeline
 
@@ -22,9 +22,13 @@ def run_with_progress(data: bytes, **params) -> tuple[PipelineOutput, list[tuple
     return out, calls
 
 
+#: Boxes test the faceted path (exact planes); under ``auto`` polygonal wins them first.
+FACETED = ReconstructParams(strategy="faceted")
+
+
 @pytest.fixture(scope="module")
 def box_run(box_stl):
-    return run_with_progress(box_stl)
+    return run_with_progress(box_stl, strategy="faceted")
 
 
 @pytest.fixture(scope="module")
@@ -59,10 +63,11 @@ def check_artifacts(out: PipelineOutput, tmp_path) -> None:
     assert ghost_mat.alphaMode == "BLEND"
 
 
-def check_report(report, expected_volume: float, tol_pct: float = 1.0) -> None:
+def check_report(report, expected_volume: float, tol_pct: float = 1.0,
+                 strategy: str = "faceted") -> None:
     for key in CONTRACT_FIELDS:
         assert key in report, key
-    assert report["strategy"] == "faceted" and report["valid_solid"] is True
+    assert report["strategy"] == strategy and report["valid_solid"] is True
     assert report["volume_mm3"] == pytest.approx(expected_volume, rel=tol_pct / 100)
     assert abs(report["volume_deviation_pct"]) < tol_pct
     assert set(report["distance"]) >= {"mean_mm", "p95_mm", "max_mm", "p95_pct_diag"}
@@ -72,19 +77,26 @@ def check_report(report, expected_volume: float, tol_pct: float = 1.0) -> None:
     assert {"numpy", "OCP", "OCCT", "gmsh", "pymeshlab", "trimesh", "to2cad"} <= set(
         report["versions"])
     attempt = report["attempts"][-1]
-    assert attempt["strategy"] == "faceted" and attempt["passed"]
+    assert attempt["strategy"] == strategy and attempt["passed"]
     assert all(g["passed"] for g in attempt["gates"]) and attempt["seconds"] > 0
 
 
-def check_progress(calls: list[tuple[str, float]]) -> None:
+_STRATEGY_STEPS = {
+    "faceted": ("reconstruct: faceted build", "reconstruct: faceted unify",
+                "reconstruct: faceted judge merged coplanar faces", "reconstruct: faceted gates"),
+    "analytical": ("reconstruct: analytical check", "reconstruct: analytical build sheet",
+                   "reconstruct: analytical judge"),
+}
+
+
+def check_progress(calls: list[tuple[str, float]], strategy: str = "faceted") -> None:
     fractions = [f for _, f in calls]
     assert fractions == sorted(fractions) and fractions[0] == 0.0 and fractions[-1] == 1.0
     names = [s for s, _ in calls]
     for stage in STAGES:
         assert stage in names
-    for sub in ("prepare: repair", "reconstruct: build", "reconstruct: unify",
-                "reconstruct: step write", "reconstruct: re-read", "reconstruct: gmsh surface gate",
-                "export: gmsh 2D", "export: gmsh 3D"):
+    for sub in ("prepare: repair", *_STRATEGY_STEPS[strategy], "export: gmsh 2D",
+                "export: gmsh 3D"):
         assert sub in names, sub
 
 
@@ -99,12 +111,13 @@ def test_box_end_to_end(box_run, tmp_path):
 
 def test_plate_with_holes_end_to_end(plate_run, tmp_path):
     out, calls, exact = plate_run
-    check_report(out.report, exact, tol_pct=1.0)
+    # a plate is sheet-like: auto's first strategy (analytical) wins it (issue 5)
+    check_report(out.report, exact, tol_pct=1.0, strategy="analytical")
     assert out.report["stage_reports"]["prepare"]["n_faces"] <= 400 * 2.5
-    assert out.report["distance"]["p95_mm"] < 0.1
+    assert out.report["distance"]["p95_mm"] < 0.5  # B-spline sheet (faceted: < 0.1)
     check_artifacts(out, tmp_path)
     assert "prepare: decimate" in [s for s, _ in calls]
-    check_progress(calls)
+    check_progress(calls, "analytical")
 
 
 def test_report_is_immutable(box_run):
@@ -118,29 +131,14 @@ def test_progress_exception_propagates_unchanged(box_stl):
         pass
 
     sentinel = Cancelled("stop")
-    for where in ("ingest", "reconstruct: unify", "export: gmsh 3D"):
+    for where in ("ingest", "reconstruct: faceted unify", "export: gmsh 3D"):
         def cb(stage, fraction, where=where):
             if stage == where:
                 raise sentinel
 
         with pytest.raises(Cancelled) as info:
-            run_pipeline(JobInputs(model=box_stl), ReconstructParams(), on_progress=cb)
+            run_pipeline(JobInputs(model=box_stl), FACETED, on_progress=cb)
         assert info.value is sentinel
-
-
-@pytest.mark.parametrize("params,inputs", [
-    (dict(strategy="polygonal"), {}),
-    (dict(strategy="analytical"), {}),
-    (dict(thickness_scale=1.25), {}),
-    ({}, dict(design_space=b"x")),
-    ({}, dict(non_design=b"x")),
-])
-def test_not_yet_supported_before_any_work(params, inputs):
-    calls = []
-    with pytest.raises(NotYetSupported) as info:
-        run_pipeline(JobInputs(model=b"", **inputs), ReconstructParams(**params),
-                     on_progress=lambda s, f: calls.append(s))
-    assert info.value.code == "not_yet_supported" and calls == []
 
 
 def test_invalid_input_codes_pass_through():
@@ -151,14 +149,15 @@ def test_invalid_input_codes_pass_through():
 
 def test_inputs_not_modified(box_stl):
     inputs = JobInputs(model=bytes(box_stl))
-    params = ReconstructParams()
+    params = FACETED
     before = (inputs.model, params.to_dict())
     run_pipeline(inputs, params)
     assert (inputs.model, params.to_dict()) == before
 
 
 def test_fea_element_size_param(box_stl):
-    out = run_pipeline(JobInputs(model=box_stl), ReconstructParams(fea_element_size_mm=4.0))
+    params = ReconstructParams(strategy="faceted", fea_element_size_mm=4.0)
+    out = run_pipeline(JobInputs(model=box_stl), params)
     assert out.report["fea"]["element_size_mm"] == 4.0
     assert np.isfinite(out.report["fea"]["min_sicn"])
 
@@ -193,7 +192,7 @@ def test_cavity_and_two_bodies_end_to_end():
     cavity = box_triangles((6, 6, 6), (7, 7, 7))[:, ::-1]
     second = box_triangles((10, 10, 10), (30, 0, 0))
     data = to_binary_stl(np.concatenate([outer, cavity, second]))
-    r = run_pipeline(JobInputs(model=data), ReconstructParams()).report
+    r = run_pipeline(JobInputs(model=data), FACETED).report
     assert r["valid_solid"] and r["n_solids"] == 2
     assert r["volume_mm3"] == pytest.approx(8000 - 216 + 1000, rel=1e-6)
     assert r["n_faces"] == 18  # 6 + 6 cavity + 6
@@ -203,7 +202,7 @@ def test_open_box_is_repaired():
     from pipeline_shapes import box_triangles, to_binary_stl
 
     data = to_binary_stl(box_triangles((10, 10, 10))[2:])  # bottom face missing
-    r = run_pipeline(JobInputs(model=data), ReconstructParams()).report
+    r = run_pipeline(JobInputs(model=data), FACETED).report
     assert r["valid_solid"] and r["volume_mm3"] == pytest.approx(1000.0)
 
 
@@ -226,10 +225,10 @@ def test_runs_in_a_worker_thread(box_stl):
 
 
 def test_failed_gate_is_reconstruction_failed_with_reason(box_stl, monkeypatch):
-    import pipeline.reconstruct as reconstruct_module
+    import pipeline.gates as gates_module
     from pipeline.errors import ReconstructionFailed
 
-    monkeypatch.setattr(reconstruct_module, "GATE_MAX_P95_PCT_DIAG", -1.0)
+    monkeypatch.setattr(gates_module, "GATE_MAX_P95_PCT_DIAG", -1.0)
     with pytest.raises(ReconstructionFailed) as info:
         run_pipeline(JobInputs(model=box_stl), ReconstructParams(strategy="faceted"))
     assert info.value.code == "reconstruction_failed"
