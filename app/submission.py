@@ -13,6 +13,7 @@ import json
 import logging
 import re
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -91,7 +92,11 @@ def check_idempotency_key(value: str | None) -> str | None:
 def callback_for(settings: Settings, parts: dict[str, Part], key: KeyView | None) -> str | None:
     """The job's webhook target: the ``callback_url`` part, else the key's default."""
     url = parts["callback_url"].read_text().strip() if "callback_url" in parts else ""
-    url = url or (key.callback_url if key is not None else None) or ""
+    return checked_callback(settings, url or (key.callback_url if key is not None else None))
+
+
+def checked_callback(settings: Settings, url: str | None) -> str | None:
+    """``url`` (None or empty: no webhook) checked against the service's webhook settings."""
     if not url:
         return None
     if settings.webhook_secret is None:
@@ -119,29 +124,40 @@ def submit(runtime: Runtime, celery: Celery, idempotency: IdempotencyStore,
            parts: dict[str, Part], params: JobParams, *, tenant: str | None,
            callback_url: str | None, idempotency_key: str | None) -> tuple[JobView, bool]:
     """Create the job, or find the one this Idempotency-Key made; (job, created)."""
+    return create_once(
+        runtime, idempotency, tenant, idempotency_key,
+        fingerprint(parts) if idempotency_key is not None else "",
+        lambda job_id: create_job(runtime, celery, parts, params, tenant=tenant,
+                                  callback_url=callback_url, job_id=job_id))
+
+
+def create_once(runtime: Runtime, idempotency: IdempotencyStore, tenant: str | None,
+                idempotency_key: str | None, request_fingerprint: str,
+                create: Callable[[str | None], JobView]) -> tuple[JobView, bool]:
+    """``create(job_id)`` under the tenant's active-job limit, at most once per
+    Idempotency-Key (a repeat returns the first job); (job, created)."""
     if idempotency_key is None:
         check_active_limit(runtime, tenant)
-        return create_job(runtime, celery, parts, params, tenant=tenant,
-                          callback_url=callback_url), True
+        return create(None), True
     scope = tenant or ANONYMOUS_SCOPE
     try:
-        job_id, fresh = idempotency.reserve(scope, idempotency_key, fingerprint(parts),
+        job_id, fresh = idempotency.reserve(scope, idempotency_key, request_fingerprint,
                                             new_job_id())
     except IdempotencyConflict as exc:
         raise ApiError(409, "idempotency_key_reused", "This Idempotency-Key was used with a "
                        f"different request (job {exc.job_id}).") from exc
     if not fresh:
-        return _replayed(runtime, job_id), False
+        return replayed_job(runtime, job_id), False
     try:
         check_active_limit(runtime, tenant)
-        return create_job(runtime, celery, parts, params, tenant=tenant,
-                          callback_url=callback_url, job_id=job_id), True
+        return create(job_id), True
     except BaseException:
         idempotency.release(scope, idempotency_key, job_id)
         raise
 
 
-def _replayed(runtime: Runtime, job_id: str) -> JobView:
+def replayed_job(runtime: Runtime, job_id: str) -> JobView:
+    """The job a first request with the same Idempotency-Key created (waits for it)."""
     deadline = time.monotonic() + REPLAY_WAIT_S
     while (job := runtime.ledger.get(job_id)) is None:
         if time.monotonic() > deadline:  # the first request failed after reserving the key

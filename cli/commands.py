@@ -10,8 +10,6 @@ import signal
 import subprocess
 import sys
 import tempfile
-import threading
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -19,7 +17,10 @@ from typing import Any
 log = logging.getLogger("to2cad.cli")
 
 EXIT_OK, EXIT_FAILURE, EXIT_INVALID_INPUT = 0, 1, 2
-WORKER_STOP_TIMEOUT_S = 20.0
+#: uvicorn's wait for open responses after a stop signal: ``api``, and ``serve`` (which
+#: should stop within a few seconds; an event stream of a running job never ends by itself)
+API_GRACEFUL_SHUTDOWN_S = 5
+SERVE_GRACEFUL_SHUTDOWN_S = 2
 
 
 def _error(message: str) -> None:
@@ -82,9 +83,15 @@ def _running(run: Callable[[], Any]) -> Any:
         raise _Exit(EXIT_FAILURE) from exc
 
 
-def _write_and_list(out: Path, artifacts: dict[str, bytes]) -> int:
+def _write_and_list(out: Path, artifacts: dict[str, bytes],
+                    state: dict[str, bytes] | None = None) -> int:
+    """Write the artifacts (listed on stdout) and the ``state/`` files a variant reuses."""
+    from cli.variant import STATE_DIR
+
     try:
         written = _write_outputs(out, artifacts)
+        if state:
+            _write_outputs(out / STATE_DIR, state)
     except OSError as exc:
         _error(f"cannot write outputs to {out}: {exc}")
         return EXIT_FAILURE
@@ -95,16 +102,60 @@ def _write_and_list(out: Path, artifacts: dict[str, bytes]) -> int:
 
 @_exits
 def reconstruct(args: argparse.Namespace) -> int:
-    job_params = _validated({
+    """``to2cad reconstruct``: the whole pipeline (OUT/state/ keeps its analysis), or with
+    ``--reuse DIR`` a variant of the analysis stored in DIR."""
+    from cli.variant import state_files
+
+    requested = {
         "strategy": args.strategy, "units": args.units,
         "thickness_scale": args.thickness_scale, "target_faces": args.target_faces,
         "fea_order": args.fea_order, "fea_element_size_mm": args.fea_element_size_mm,
         "mat_method": args.mat_method,
-    })
+    }
+    if args.reuse is not None:
+        model = _reading(args.input.read_bytes)
+        return _variant(args.reuse, requested, args.out, quiet=args.quiet, model=model)
+    job_params = _validated(requested)
     inputs = _reading(lambda: _read_inputs(args))
     output = _running(lambda: _run_with_progress(inputs, job_params.pipeline_kwargs(),
                                                  quiet=args.quiet))
-    return _write_and_list(args.out, dict(output.artifacts))
+    state = state_files(inputs, job_params.model_dump(mode="json"), output.state)
+    return _write_and_list(args.out, dict(output.artifacts), state)
+
+
+@_exits
+def variant(args: argparse.Namespace) -> int:
+    """``to2cad variant DIR``: reconstruct → export → verify from DIR's stored analysis."""
+    changes = {name: getattr(args, name) for name in
+               ("strategy", "thickness_scale", "fea_order", "fea_element_size_mm")
+               if getattr(args, name) is not None}
+    return _variant(args.source, changes, args.out, quiet=args.quiet)
+
+
+def _variant(source: Path, changes: dict[str, Any], out: Path, *, quiet: bool,
+             model: bytes | None = None) -> int:
+    from cli.variant import StateError, StoredRun
+
+    try:
+        stored = _reading(lambda: StoredRun(source))
+        if model is not None:
+            stored.check_model(model)
+        merged = stored.variant_params(changes)
+    except StateError as exc:
+        _error(f"invalid_state: {exc}")
+        raise _Exit(EXIT_INVALID_INPUT) from exc
+    job_params = _validated(merged)
+
+    def run() -> Any:
+        from pipeline.analysis_store import analysis_from_bytes
+
+        analysis = analysis_from_bytes(stored.analysis_bytes)
+        return _run_with_progress(stored.job_inputs(), job_params.pipeline_kwargs(),
+                                  quiet=quiet, analysis=analysis)
+
+    output = _running(run)
+    return _write_and_list(out, dict(output.artifacts),
+                           stored.state_files(job_params.model_dump(mode="json")))
 
 
 @_exits
@@ -135,11 +186,13 @@ def _read_inputs(args: argparse.Namespace):  # type: ignore[no-untyped-def]
     )
 
 
-def _run_with_progress(inputs, params_kwargs: dict, *, quiet: bool):  # type: ignore[no-untyped-def]
+def _run_with_progress(inputs, params_kwargs: dict, *, quiet: bool,  # type: ignore[no-untyped-def]
+                       analysis: Any = None):
+    """run_pipeline (or run_variant from ``analysis``) behind a progress bar."""
     from tqdm import tqdm
 
     from pipeline.params import ReconstructParams
-    from pipeline.run import run_pipeline
+    from pipeline.run import run_pipeline, run_variant
 
     params = ReconstructParams(**params_kwargs)
     with tqdm(total=100, unit="%", disable=quiet, file=sys.stderr,
@@ -149,7 +202,10 @@ def _run_with_progress(inputs, params_kwargs: dict, *, quiet: bool):  # type: ig
             bar.set_description_str(stage)
             bar.update(max(0.0, 100.0 * fraction - bar.n))
 
-        output = run_pipeline(inputs, params, on_progress=on_progress)
+        if analysis is not None:
+            output = run_variant(analysis, inputs, params, on_progress)
+        else:
+            output = run_pipeline(inputs, params, on_progress=on_progress)
         bar.set_description_str("done")
         bar.update(100.0 - bar.n)
     return output
@@ -214,17 +270,38 @@ def keys(args: argparse.Namespace) -> int:
     return EXIT_FAILURE
 
 
-def api(host: str, port: int) -> int:
+def api(host: str, port: int, *, graceful_shutdown_s: int = API_GRACEFUL_SHUTDOWN_S,
+        on_stop_signal: Callable[[], None] | None = None) -> int:
+    """Serve the API until SIGINT/SIGTERM.
+
+    ``on_stop_signal`` is called from uvicorn's signal handler, before its graceful
+    shutdown (which waits up to ``graceful_shutdown_s`` for open responses, such as
+    the event streams of running jobs).
+    """
     import uvicorn
+    from uvicorn.config import STARTUP_FAILURE
 
     from app.main import create_app
     from jobs.runtime import open_runtime
     from jobs.settings import get_settings
 
+    class Server(uvicorn.Server):
+        def handle_exit(self, sig: int, frame: Any) -> None:
+            super().handle_exit(sig, frame)
+            if on_stop_signal is not None:
+                on_stop_signal()
+
     settings = get_settings()
     open_runtime(settings)  # migrate before accepting connections
-    uvicorn.run(create_app(settings), host=host, port=port, log_level=settings.log_level.lower(),
-                timeout_graceful_shutdown=5)
+    server = Server(uvicorn.Config(create_app(settings), host=host, port=port,
+                                   log_level=settings.log_level.lower(),
+                                   timeout_graceful_shutdown=graceful_shutdown_s))
+    try:
+        server.run()
+    except KeyboardInterrupt:  # SIGINT, re-raised by uvicorn after its graceful shutdown
+        pass
+    if not server.started:  # as uvicorn.run: the socket could not be bound
+        sys.exit(STARTUP_FAILURE)
     return EXIT_OK
 
 
@@ -235,10 +312,13 @@ def _fill_numba_cache() -> None:
     a child process: GNU OpenMP (numba's parallel layer) used in this process
     would make the pool's forked children abort.
     """
+    from cli.supervisor import terminate_with_parent
+
     code = ("from pipeline.medial.warmup import compile_kernels; "
             "print(f'{compile_kernels():.1f}')")
+    # SIGTERM with the worker: killed while compiling, it would leave the compiler running
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          check=False)
+                          check=False, preexec_fn=terminate_with_parent)
     if done.returncode == 0:
         print(f"to2cad worker: medial kernels ready in {done.stdout.strip()} s", file=sys.stderr)
     else:  # not fatal: jobs then compile on first use
@@ -262,20 +342,28 @@ def worker(concurrency: int | None, loglevel: str, hostname: str | None) -> int:
 
 
 def serve(host: str, port: int) -> int:
-    """API in this process, one worker subprocess (restarted if it dies) on the same broker."""
+    """API in this process, one worker subprocess (restarted if it dies) on the same broker.
+
+    SIGTERM or SIGINT stops both within about ``SERVE_GRACEFUL_SHUTDOWN_S``: the
+    worker's grace period (cli/supervisor.py) starts with the signal and runs while
+    uvicorn shuts down.
+    """
+    from cli.supervisor import WorkerSupervisor
     from jobs.settings import get_settings
 
     settings = get_settings()
     _recover_orphaned_jobs(settings)
-    supervisor = WorkerSupervisor(settings.log_level)
+    supervisor = WorkerSupervisor(settings.log_level,
+                                  on_worker_died=lambda: _recover_orphaned_jobs(get_settings()))
     # uvicorn re-raises a captured SIGTERM after its graceful shutdown; with the
     # default handler that would end this process before the worker is stopped.
     signal.signal(signal.SIGTERM, _exit_on_signal)
     supervisor.start()
     try:
-        return api(host, port)
-    except SystemExit:
-        return EXIT_OK
+        return api(host, port, graceful_shutdown_s=SERVE_GRACEFUL_SHUTDOWN_S,
+                   on_stop_signal=supervisor.request_stop)
+    except SystemExit as exc:  # the SIGTERM, or uvicorn's failure to start
+        return EXIT_OK if exc.code == 128 + signal.SIGTERM else EXIT_FAILURE
     finally:
         supervisor.stop()
 
@@ -304,57 +392,3 @@ def _recover_orphaned_jobs(settings) -> None:  # type: ignore[no-untyped-def]
         log.warning("re-enqueuing orphaned job %s", job.id)
         runtime.ledger.clear_heartbeat(job.id)  # its worker is dead: the new one may take it
         enqueue_reconstruct(celery, job.id)
-
-
-def _terminate_with_parent() -> None:
-    """In the child before exec: ask Linux for SIGTERM when the parent dies."""
-    try:
-        import ctypes
-
-        pr_set_pdeathsig = 1
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
-    except (OSError, AttributeError):
-        pass  # not Linux: serve's own shutdown still stops the worker
-
-
-class WorkerSupervisor:
-    """Runs one ``to2cad worker`` subprocess and restarts it if it dies."""
-
-    def __init__(self, loglevel: str) -> None:
-        self.loglevel = loglevel
-        self.process: subprocess.Popen[bytes] | None = None
-        self._stopping = threading.Event()
-        self._thread = threading.Thread(target=self._watch, name="worker-supervisor", daemon=True)
-
-    def _spawn(self) -> None:
-        command = [sys.executable, "-m", "cli.main", "worker", "--concurrency", "1",
-                   "--loglevel", self.loglevel, "--hostname", f"embedded-{os.getpid()}@%h"]
-        # Same process group as ``serve`` (a signal to the group stops both), and
-        # SIGTERM to the worker if ``serve`` dies without stopping it.
-        self.process = subprocess.Popen(command, preexec_fn=_terminate_with_parent)
-        log.info("started worker pid %s", self.process.pid)
-
-    def start(self) -> None:
-        self._spawn()
-        self._thread.start()
-
-    def _watch(self) -> None:
-        while not self._stopping.wait(1.0):
-            if self.process is not None and self.process.poll() is not None:
-                log.warning("worker exited with %s; restarting", self.process.returncode)
-                from jobs.settings import get_settings
-                _recover_orphaned_jobs(get_settings())
-                self._spawn()
-
-    def stop(self) -> None:
-        self._stopping.set()
-        process = self.process
-        if process is None or process.poll() is not None:
-            return
-        process.send_signal(signal.SIGTERM)  # Celery warm shutdown
-        deadline = time.monotonic() + WORKER_STOP_TIMEOUT_S
-        while process.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.1)
-        if process.poll() is None:
-            process.kill()
-            process.wait()

@@ -3,8 +3,10 @@
 ``reconstruct`` runs the pipeline in-process (no server, no broker); ``serve``
 runs the API plus one embedded worker subprocess on the same broker; ``api``
 and ``worker`` are the two halves of the distributed deployment; ``medial`` runs
-ingest → prepare → medial axis only. Exit codes of ``reconstruct`` and ``medial``:
-0 success, 2 invalid input (one line on stderr), 1 other failures.
+ingest → prepare → medial axis only; ``variant`` re-runs reconstruct → export →
+verify from the analysis a ``reconstruct`` left in its ``--out`` folder
+(``state/``). Exit codes of ``reconstruct``, ``variant`` and ``medial``: 0 success,
+2 invalid input (one line on stderr), 1 other failures.
 """
 
 from __future__ import annotations
@@ -39,7 +41,21 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--fea-order", type=int, choices=(1, 2), default=1)
     rec.add_argument("--fea-element-size-mm", type=float, default=None)
     rec.add_argument("--mat-method", choices=MAT_METHODS, default="shrinking_ball")
+    rec.add_argument("--reuse", type=Path, default=None, metavar="DIR",
+                     help="a variant of the analysis stored in DIR/state/ by an earlier "
+                          "reconstruct of the same input (no ingest/prepare/MAT again)")
     rec.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+
+    var = sub.add_parser("variant", help="reconstruct → export → verify again from the "
+                                         "analysis an earlier reconstruct stored")
+    var.add_argument("source", type=Path, metavar="WORKDIR_OR_JOBDIR",
+                     help="an earlier `reconstruct --out` folder, or a service job folder")
+    var.add_argument("--out", "-o", type=Path, required=True, help="output directory")
+    var.add_argument("--thickness-scale", type=float, default=None)
+    var.add_argument("--strategy", choices=STRATEGIES, default=None)
+    var.add_argument("--fea-order", type=int, choices=(1, 2), default=None)
+    var.add_argument("--fea-element-size-mm", type=float, default=None)
+    var.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
 
     med = sub.add_parser("medial", help="ingest → prepare → medial axis only (skeleton.ply)")
     med.add_argument("input", type=Path, help="the STL (TO result)")
@@ -78,6 +94,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "reconstruct":
         return commands.reconstruct(args)
+    if args.command == "variant":
+        return commands.variant(args)
     if args.command == "medial":
         return commands.medial(args)
     if args.command == "serve":

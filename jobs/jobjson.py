@@ -74,6 +74,10 @@ class JobOut(BaseModel):
     url: str
     tenant: str | None = None
     webhook: WebhookOut | None = None
+    #: the job a variant was made from (``POST /v1/jobs/{id}/variants``); null otherwise
+    parent_id: str | None = None
+    #: the uploaded model's file name (sanitised), e.g. ``bracket.stl``
+    input_filename: str | None = None
 
 
 def _progress(job: JobView) -> Progress:
@@ -115,5 +119,6 @@ def job_json(job: JobView, base_url: str, *, webhook_max_attempts: int = 6) -> J
         stages=[StageOut(name=s.stage, started_at=s.started_at, finished_at=s.finished_at,
                          seconds=s.seconds) for s in job.stages],
         attempts=job.attempts, worker=job.worker, url=job_url, tenant=job.tenant,
-        webhook=webhook,
+        webhook=webhook, parent_id=job.parent_id,
+        input_filename=job.inputs.get("model_filename"),
     )

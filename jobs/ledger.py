@@ -20,7 +20,7 @@ from sqlalchemy import Engine, delete, func, select, text, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, selectinload, sessionmaker
 
-from jobs.models import Artifact, Job, StageEvent, WebhookDelivery, utcnow
+from jobs.models import STAGE_LABEL_MAX, Artifact, Job, StageEvent, WebhookDelivery, utcnow
 from jobs.states import ALLOWED_PREDECESSORS, IllegalTransition, JobStatus
 
 
@@ -78,6 +78,7 @@ class JobView:
     heartbeat_at: datetime | None = None
     requeues: int = 0
     deliveries: tuple[DeliveryView, ...] = field(default=())
+    parent_id: str | None = None
 
 
 class AnyTenant:
@@ -116,6 +117,7 @@ def _view(job: Job) -> JobView:
         requeues=job.requeues or 0,
         deliveries=tuple(DeliveryView(d.attempt, d.url, d.at, d.status_code, d.error, d.seconds)
                          for d in job.deliveries),
+        parent_id=job.parent_id,
     )
 
 
@@ -150,12 +152,13 @@ class Ledger:
 
     def list(
         self, *, status: JobStatus | None = None, limit: int = 50, offset: int = 0,
-        tenant: str | None | AnyTenant = ANY_TENANT,
+        tenant: str | None | AnyTenant = ANY_TENANT, parent_id: str | None = None,
     ) -> tuple[list[JobView], int]:
         """Jobs newest first, and the total count matching ``status``.
 
         ``tenant``: only that tenant's jobs (None: jobs submitted without a key;
         ``ANY_TENANT``: every job, for the service's own maintenance).
+        ``parent_id``: only the variants of that job.
         """
         with self._session() as session:
             query = select(Job).options(*_LOAD_ALL)
@@ -168,6 +171,9 @@ class Ledger:
             if status is not None:
                 query = query.where(Job.status == status.value)
                 count = count.where(Job.status == status.value)
+            if parent_id is not None:
+                query = query.where(Job.parent_id == parent_id)
+                count = count.where(Job.parent_id == parent_id)
             query = query.order_by(Job.created_at.desc(), Job.id.desc()).limit(limit).offset(offset)
             jobs = [_view(j) for j in session.scalars(query)]
             return jobs, int(session.scalar(count) or 0)
@@ -188,12 +194,13 @@ class Ledger:
     # -- lifecycle ---------------------------------------------------------
 
     def create(self, params: dict[str, Any], inputs: dict[str, Any], *, job_id: str | None = None,
-               tenant: str | None = None, callback_url: str | None = None) -> JobView:
+               tenant: str | None = None, callback_url: str | None = None,
+               parent_id: str | None = None) -> JobView:
         now = utcnow()
         job = Job(
             id=job_id or new_job_id(), status=JobStatus.QUEUED.value, stage=None, fraction=0.0,
             params=params, inputs=inputs, attempts=0, created_at=now, updated_at=now,
-            tenant=tenant, callback_url=callback_url, requeues=0,
+            tenant=tenant, callback_url=callback_url, requeues=0, parent_id=parent_id,
         )
         with self._session() as session:
             session.add(job)
@@ -224,6 +231,7 @@ class Ledger:
         caller sees in the returned status.
         """
         fraction = min(max(float(fraction), 0.0), 1.0)
+        stage = stage[:STAGE_LABEL_MAX]
         now = utcnow()
         with self._session() as session:
             job = session.get(Job, job_id, with_for_update=True)

@@ -23,6 +23,9 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
+#: longest progress label stored (``"<stage>: <sub-step>"``; longer ones are cut)
+STAGE_LABEL_MAX = 128
+
 
 def utcnow() -> datetime:
     return datetime.now(UTC)
@@ -54,7 +57,7 @@ class Job(Base):
 
     id: Mapped[str] = mapped_column(String(32), primary_key=True)
     status: Mapped[str] = mapped_column(String(16), index=True)
-    stage: Mapped[str | None] = mapped_column(String(32))
+    stage: Mapped[str | None] = mapped_column(String(STAGE_LABEL_MAX))
     fraction: Mapped[float] = mapped_column(Float, default=0.0)
     error_code: Mapped[str | None] = mapped_column(String(64))
     error_message: Mapped[str | None] = mapped_column(Text)
@@ -75,6 +78,8 @@ class Job(Base):
     heartbeat_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
     #: times the watchdog re-enqueued the job
     requeues: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
+    #: a variant job's parent (the job whose stored analysis it reuses); None otherwise
+    parent_id: Mapped[str | None] = mapped_column(String(32), index=True)
 
     artifacts: Mapped[list[Artifact]] = relationship(
         back_populates="job", cascade="all, delete-orphan", passive_deletes=True,

@@ -1,9 +1,11 @@
 """Artifact and input storage: one interface, a local-directory implementation.
 
-Layout: ``<root>/<job_id>/<area>/<name>`` with ``area`` ``inputs`` or
-``artifacts``. Every write goes to a temporary file in the destination folder
-and is published with ``os.replace``, so a reader sees either the old complete
-file or the new complete file, never a partial one. Names are checked against
+Layout: ``<root>/<job_id>/<area>/<name>`` with ``area`` ``inputs``,
+``artifacts`` or ``state`` (private intermediate results a variant job reuses,
+e.g. the pipeline's stored analysis; never listed as artifacts). Every write
+goes to a temporary file in the destination folder and is published with
+``os.replace``, so a reader sees either the old complete file or the new
+complete file, never a partial one. Names are checked against
 a strict pattern: no separators, no ``..``, no hidden files.
 """
 
@@ -19,8 +21,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-Area = Literal["inputs", "artifacts"]
-AREAS: tuple[Area, ...] = ("inputs", "artifacts")
+Area = Literal["inputs", "artifacts", "state"]
+AREAS: tuple[Area, ...] = ("inputs", "artifacts", "state")
+#: the pipeline's analysis (``pipeline.analysis_store``) in a job's ``state`` area
+ANALYSIS_STATE = "analysis.npz"
 
 _SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
 _JOB_ID = re.compile(r"^[0-9a-f]{32}$")

@@ -13,8 +13,9 @@ Failure policy (the worker itself survives all of them):
 * the soft time limit: job failed ``time_limit_exceeded``; the hard limit (the
   process is killed) is recorded by :meth:`JobTask.on_failure` in the parent;
 * ``TO2CAD_TASK_MEMORY_LIMIT_MB``: the task runs under that ``RLIMIT_AS``; a
-  ``MemoryError`` fails the job ``memory_limit_exceeded`` (the limit is lifted
-  again afterwards, so the pool process serves the next task);
+  ``MemoryError``, or a failed allocation another library reports its own way
+  (libpq's "out of memory", ``ENOMEM``), fails the job ``memory_limit_exceeded``
+  (the limit is lifted again afterwards, so the pool process serves the next task);
 * an artifact that cannot be written: retried like storage trouble, then
   ``artifact_write_failed``; artifacts are recorded in the ledger only once all
   are stored, so a failed write never leaves a partial set visible.
@@ -27,10 +28,17 @@ Every terminal state enqueues ``to2cad.webhook`` if the job has a callback.
 
 Idempotency: a job already in a terminal state is never re-run; artifacts are
 stored and recorded by name, so a re-delivered job overwrites, never duplicates.
+
+Variants (``job.parent_id`` set, ``POST /v1/jobs/{id}/variants``): the same task
+runs ``pipeline.run.run_variant`` from the analysis a first job stored in its
+``state`` area (``inputs.source_job``: that job, whose stored inputs give the
+load case); without it the job fails ``parent_state_missing``. A first job
+stores its analysis there next to its artifacts.
 """
 
 from __future__ import annotations
 
+import errno
 import logging
 import os
 import resource
@@ -39,6 +47,7 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from datetime import timedelta
+from pathlib import Path
 from typing import Any
 
 from celery import Task
@@ -56,10 +65,12 @@ from jobs.queue import enqueue_webhook
 from jobs.runtime import Runtime, open_runtime
 from jobs.settings import get_settings
 from jobs.states import IllegalTransition, JobStatus
+from jobs.storage import ANALYSIS_STATE
 from jobs.tasks import RECONSTRUCT_TASK
-from pipeline.errors import PipelineError
+from pipeline.analysis_store import analysis_from_bytes
+from pipeline.errors import InvalidInput, PipelineError
 from pipeline.params import ReconstructParams
-from pipeline.run import JobInputs, run_pipeline
+from pipeline.run import Analysis, JobInputs, run_pipeline, run_variant
 from worker.celery_app import app
 
 log = logging.getLogger(__name__)
@@ -230,12 +241,51 @@ def _memory_ceiling(limit_mb: int | None) -> Iterator[None]:
     resource.setrlimit(resource.RLIMIT_AS, (limit, hard))
     try:
         yield
+    except MemoryError:
+        raise
+    except Exception as exc:
+        # Under the ceiling a failed allocation does not always surface as MemoryError:
+        # libpq reports it as psycopg's DatabaseError "out of memory for query result",
+        # mmap as OSError ENOMEM, and a C extension that does not check its malloc as
+        # SystemError. Any of them, or any failure while the address space is at the
+        # ceiling, is the ceiling, not an internal error.
+        if _out_of_memory(exc) or _at_ceiling(limit):
+            raise MemoryError(f"{type(exc).__name__}: {exc}") from exc
+        raise
     finally:
         resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
 
 
+_OOM_WORDS = ("out of memory", "allocate memory")  # libpq: "cannot allocate memory for …"
+CEILING_HEADROOM_MB = 32  # less free address space than this is "at the ceiling"
+
+
+def _at_ceiling(limit: int) -> bool:
+    """Whether this process's address space is within the headroom of ``limit`` bytes."""
+    try:
+        pages = int(Path("/proc/self/statm").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return False
+    return pages * resource.getpagesize() > limit - CEILING_HEADROOM_MB * 2**20
+
+
+def _out_of_memory(exc: BaseException) -> bool:
+    """Whether ``exc`` or anything in its chain is a failed allocation."""
+    seen: BaseException | None = exc
+    while seen is not None:
+        if isinstance(seen, MemoryError):
+            return True
+        if isinstance(seen, OSError) and seen.errno == errno.ENOMEM:
+            return True
+        if any(word in str(seen).lower() for word in _OOM_WORDS):
+            return True
+        seen = seen.__cause__ or seen.__context__
+    return False
+
+
 def _run(rt: Runtime, job: JobView) -> None:
     jlog = job_logger(__name__, job.id)
+    analysis = load_parent_analysis(rt, job) if job.parent_id is not None else None
     inputs = load_inputs(rt, job)
     params = ReconstructParams(**JobParams.model_validate(job.params).pipeline_kwargs())
 
@@ -250,15 +300,21 @@ def _run(rt: Runtime, job: JobView) -> None:
         if status is not JobStatus.RUNNING:
             raise JobCancelled(job.id)
 
-    output = run_pipeline(inputs, params, on_progress=on_progress)
+    if analysis is not None:
+        output = run_variant(analysis, inputs, params, on_progress)
+    else:
+        output = run_pipeline(inputs, params, on_progress=on_progress)
     if rt.ledger.status(job.id) is not JobStatus.RUNNING:
         raise JobCancelled(job.id)
     stored = []
     try:
         for name, data in output.artifacts.items():
             stored.append(rt.storage.put_bytes(job.id, "artifacts", name, bytes(data)))
+        if output.state is not None:  # private: for variants, never listed as an artifact
+            rt.storage.put_bytes(job.id, "state", ANALYSIS_STATE, output.state)
     except OSError as exc:
         rt.storage.delete_area(job.id, "artifacts")
+        rt.storage.delete_area(job.id, "state")
         raise ArtifactWriteFailed(exc.errno, f"{type(exc).__name__}: {exc}") from exc
     for item in stored:  # only now visible: all artifacts or none
         rt.ledger.put_artifact(job.id, item.name, size=item.size, media_type=item.media_type,
@@ -271,13 +327,47 @@ def _run(rt: Runtime, job: JobView) -> None:
     notify(done)
 
 
+class ParentStateMissing(PipelineError):
+    """A variant's source job no longer has (readable) stored analysis or inputs."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message, code="parent_state_missing")
+
+
+def load_parent_analysis(rt: Runtime, job: JobView) -> Analysis:
+    """The analysis a variant starts from (stored by its source job)."""
+    source = job.inputs.get("source_job") or job.parent_id
+    assert source is not None
+    try:
+        data = rt.storage.read_bytes(source, "state", ANALYSIS_STATE)
+    except FileNotFoundError:
+        raise ParentStateMissing(
+            f"The stored analysis of job {source} is gone (the job was deleted, or ran "
+            "before variants existed); submit the model again as a new job.") from None
+    try:
+        return analysis_from_bytes(data)  # type: ignore[no-any-return]
+    except InvalidInput as exc:
+        raise ParentStateMissing(f"The stored analysis of job {source} cannot be read "
+                                 f"({exc.message}); submit the model again.") from exc
+
+
 def load_inputs(rt: Runtime, job: JobView) -> JobInputs:
-    """The job's uploaded files (``job.inputs``: role -> stored name) as ``JobInputs``."""
+    """The job's uploaded files (``job.inputs``: role -> stored name) as ``JobInputs``;
+    a variant's are those of its source job (``inputs.source_job``)."""
     names: dict[str, str] = job.inputs.get("files", {})
+    holder = job.inputs.get("source_job") or job.id
 
     def read(role: str) -> bytes | None:
         name = names.get(role)
-        return rt.storage.read_bytes(job.id, "inputs", name) if name else None
+        if not name:
+            return None
+        try:
+            return rt.storage.read_bytes(holder, "inputs", name)
+        except FileNotFoundError:
+            if holder != job.id:
+                raise ParentStateMissing(f"The inputs of job {holder} are gone; submit "
+                                         "the model again as a new job.") from None
+            raise
 
     model = read("model")
     if model is None:

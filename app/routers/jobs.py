@@ -20,6 +20,14 @@ from app.submission import (
     validate_parts,
 )
 from app.upload import MultipartUpload
+from app.variants import (
+    check_parent,
+    parse_variant_body,
+    submit_variant,
+    variant_callback,
+    variant_params,
+)
+from jobs.ledger import JobView
 from jobs.queue import enqueue_webhook, revoke
 from jobs.states import IllegalTransition, JobStatus
 
@@ -69,23 +77,75 @@ async def submit_job(
         job, created = await run_in_threadpool(
             submit, runtime, celery, request.app.state.idempotency, parts, params,
             tenant=caller.tenant, callback_url=callback, idempotency_key=key)
-    response.headers["Location"] = str(request.url_for("get_job", job_id=job.id))
-    if not created:
-        response.headers["Idempotent-Replayed"] = "true"
-    return job_out(request, job)
+    return _accepted(request, response, job, created)
 
 
 @router.get("", response_model=JobList)
 def list_jobs(request: Request, runtime: RuntimeDep, caller: PrincipalDep,
               status: Annotated[JobStatus | None, Query()] = None,
               limit: Annotated[int, Query(ge=1, le=200)] = 50,
-              offset: Annotated[int, Query(ge=0, le=MAX_OFFSET)] = 0) -> JobList:
-    """Jobs newest first; ``next_offset`` is null on the last page."""
+              offset: Annotated[int, Query(ge=0, le=MAX_OFFSET)] = 0,
+              parent_id: Annotated[str | None, Query(max_length=32)] = None) -> JobList:
+    """Jobs newest first; ``next_offset`` is null on the last page; ``parent_id``: only
+    the variants of that job."""
     jobs, total = runtime.ledger.list(status=status, limit=limit, offset=offset,
-                                       tenant=caller.tenant)
+                                       tenant=caller.tenant, parent_id=parent_id)
     next_offset = offset + len(jobs) if offset + len(jobs) < total else None
     return JobList(items=[job_out(request, j) for j in jobs], total=total, limit=limit,
                    offset=offset, next_offset=next_offset)
+
+
+_VARIANT_DOC = {
+    "requestBody": {
+        "required": False,
+        "content": {"application/json": {"schema": {
+            "type": "object",
+            "properties": {
+                "params": {"type": "object", "description": (
+                    "any subset of JobParams (thickness_scale, strategy, fea_order, "
+                    "fea_element_size_mm ...); the rest is inherited from the parent; "
+                    "units, min_island_volume_fraction, target_faces and mat_method "
+                    "cannot differ from the parent's")},
+                "callback_url": {"type": "string",
+                                 "description": "webhook target (default: the parent's)"},
+            },
+        }}},
+    }
+}
+
+
+@router.post("/{job_id}/variants", status_code=202, response_model=JobOut,
+             openapi_extra=_VARIANT_DOC)
+async def submit_variant_job(
+        job_id: str, request: Request, response: Response, runtime: RuntimeDep,
+        celery: CeleryDep, caller: PrincipalDep,
+        idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key")] = None,
+) -> JobOut:
+    """Queue a variant of a succeeded job: reconstruct → export → verify again from the
+    parent's stored analysis with new parameters (e.g. ``thickness_scale``).
+
+    404 ``job_not_found``, 409 ``parent_not_succeeded``, 422 ``invalid_params``;
+    ``Idempotency-Key`` as on ``POST /v1/jobs``.
+    """
+    key = check_idempotency_key(idempotency_key)
+    raw = await request.body()
+    parent = await run_in_threadpool(load_job, runtime, job_id, caller.tenant)
+    changes, requested_callback = parse_variant_body(raw)
+    check_parent(parent)
+    params = variant_params(parent, changes)
+    callback = variant_callback(runtime.settings, parent, requested_callback)
+    job, created = await run_in_threadpool(
+        submit_variant, runtime, celery, request.app.state.idempotency, parent, params,
+        tenant=caller.tenant, callback_url=callback, idempotency_key=key)
+    return _accepted(request, response, job, created)
+
+
+def _accepted(request: Request, response: Response, job: JobView, created: bool) -> JobOut:
+    """A 202's headers (Location; Idempotent-Replayed on a replay) and the job JSON."""
+    response.headers["Location"] = str(request.url_for("get_job", job_id=job.id))
+    if not created:
+        response.headers["Idempotent-Replayed"] = "true"
+    return job_out(request, job)
 
 
 @router.get("/{job_id}", response_model=JobOut, name="get_job")

@@ -23,8 +23,14 @@ from pathlib import Path
 import httpx
 import pytest
 
+from cli.commands import SERVE_GRACEFUL_SHUTDOWN_S
+
 TIMINGS: list[str] = []
 TO2CAD = [sys.executable, "-m", "cli.main"]
+#: ``to2cad serve`` must be gone this soon after SIGTERM (the embedded and browser
+#: fixtures fail otherwise): uvicorn's graceful shutdown, which the worker's grace
+#: period overlaps, plus margin for a loaded machine. It took 7-20 s after a job.
+SERVE_STOP_BOUND_S = SERVE_GRACEFUL_SHUTDOWN_S + 3.0
 
 
 def free_port() -> int:
@@ -73,21 +79,36 @@ class Service:
         assert self.process is not None
         self.process.wait(timeout=10)
 
-    def stop(self, timeout_s: float = 20.0) -> None:
+    def stop(self, timeout_s: float = 20.0, *, must_exit_within_s: float | None = None) -> None:
+        """SIGTERM the group, SIGKILL whatever is left after ``timeout_s``.
+
+        With ``must_exit_within_s``, raise (after the cleanup) if the process took
+        longer than that to exit, or if it left a live process in its group.
+        """
         if self.process is None:
             return
+        took_s = 0.0
         if self.process.poll() is None:
+            started = time.monotonic()
             try:
                 os.killpg(self.pid, signal.SIGTERM)
                 self.process.wait(timeout=timeout_s)
             except (ProcessLookupError, subprocess.TimeoutExpired):
                 pass
+            took_s = time.monotonic() - started
+        checked = must_exit_within_s is not None and self.process.poll() is not None
+        left = live_group_members(self.pid) if checked else []
         try:  # whatever is left in the group (pool children, the embedded worker)
             os.killpg(self.pid, signal.SIGKILL)
         except ProcessLookupError:
             pass
         if self.process.poll() is None:
             self.process.wait(timeout=10)
+        if must_exit_within_s is not None:
+            assert took_s <= must_exit_within_s, (
+                f"{self.name} took {took_s:.1f} s to exit after SIGTERM (bound "
+                f"{must_exit_within_s} s):\n{self.log_tail()}")
+            assert not left, f"{self.name} exited and left {left} running in its group"
 
     def log_tail(self, n: int = 60) -> str:
         try:
@@ -107,6 +128,8 @@ class Stack:
     port: int = field(default_factory=free_port)
     api: Service | None = None
     workers: list[Service] = field(default_factory=list)
+    #: the teardown fails if the API process takes longer to exit after SIGTERM
+    api_must_exit_within_s: float | None = None
 
     @property
     def base_url(self) -> str:
@@ -129,13 +152,33 @@ class Stack:
         return httpx.Client(base_url=self.base_url, timeout=60)
 
     def stop(self) -> None:
-        for service in [*self.workers, self.api]:
-            if service is not None:
-                service.stop()
+        for worker in self.workers:
+            worker.stop()
+        if self.api is not None:
+            self.api.stop(must_exit_within_s=self.api_must_exit_within_s)
 
     def logs(self) -> str:
         services = [s for s in [self.api, *self.workers] if s is not None]
         return "\n".join(f"----- {s.name} (pid {s.pid}) -----\n{s.log_tail()}" for s in services)
+
+
+def live_group_members(pgid: int, grace_s: float = 1.0) -> list[int]:
+    """Processes of group ``pgid`` still running (zombies aside) after up to ``grace_s``."""
+    deadline = time.monotonic() + grace_s
+    while True:
+        members = []
+        for entry in Path("/proc").iterdir():
+            if not entry.name.isdigit():
+                continue
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except (OSError, IndexError):
+                continue
+            if int(fields[3]) == pgid and fields[0] not in ("Z", "X"):
+                members.append(int(entry.name))
+        if not members or time.monotonic() > deadline:
+            return members
+        time.sleep(0.05)
 
 
 def wait_ready(base_url: str, service: Service, timeout_s: float) -> None:
@@ -164,10 +207,16 @@ def make_stack(tmp_path: Path, request: pytest.FixtureRequest) -> Iterator:  # t
 
     yield factory
     failed = getattr(request.node, "rep_call", None)
+    errors = []
     for stack in stacks:
         if failed is not None and failed.failed:
             print(stack.logs())
-        stack.stop()
+        try:
+            stack.stop()
+        except AssertionError as exc:  # stop the other stacks before failing
+            errors.append(exc)
+    if errors:
+        raise errors[0]
 
 
 @pytest.hookimpl(hookwrapper=True, tryfirst=True)

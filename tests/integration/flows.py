@@ -18,11 +18,19 @@ DOWNLOADS = {"model.step": "model/step", "preview.glb": "model/gltf-binary",
              "mesh.msh": "text/plain", "report.json": "application/json"}
 
 
+#: What the service-behaviour tests submit: the faceted strategy is the quickest and
+#: does not change as strategies are added to ``auto``. One end-to-end test runs the
+#: server's defaults (``params={}``).
+SERVICE_TEST_PARAMS: dict[str, Any] = {"strategy": "faceted"}
+
+
 def submit(client: httpx.Client, stl: Path | bytes, params: dict[str, Any] | None = None
            ) -> dict[str, Any]:
+    """POST /v1/jobs; ``params`` None means :data:`SERVICE_TEST_PARAMS`, {} the defaults."""
     data = stl.read_bytes() if isinstance(stl, Path) else stl
     name = stl.name if isinstance(stl, Path) else "part.stl"
-    form = {"params": json.dumps(params)} if params is not None else None
+    params = SERVICE_TEST_PARAMS if params is None else params
+    form = {"params": json.dumps(params)} if params else None
     r = client.post("/v1/jobs", files={"file": (name, data, "model/stl")}, data=form)
     assert r.status_code == 202, r.text
     assert r.headers["location"].endswith(f"/v1/jobs/{r.json()['id']}")
@@ -79,11 +87,12 @@ class SseReader(threading.Thread):
         return self.events
 
 
-def end_to_end(base_url: str, stl: Path, tmp_path: Path) -> dict[str, Any]:
+def end_to_end(base_url: str, stl: Path, tmp_path: Path,
+               params: dict[str, Any] | None = None) -> dict[str, Any]:
     """Upload, follow by SSE and polling, download; returns the job and measured figures."""
     t0 = time.perf_counter()
     with httpx.Client(base_url=base_url, timeout=60) as client:
-        job = submit(client, stl)
+        job = submit(client, stl, params)
         sse = SseReader(base_url, job["id"])
         sse.start()
         job = poll(client, job["id"], {"succeeded"}, timeout_s=240)

@@ -27,10 +27,10 @@ def test_success_exit_0_writes_the_contract_outputs(tmp_path: Path, knuckle_stl:
 
     out = tmp_path / "out"
     t0 = time.perf_counter()
-    proc = _run(tmp_path, str(knuckle_stl), "--out", str(out), "--strategy", "auto")
+    proc = _run(tmp_path, str(knuckle_stl), "--out", str(out), "--strategy", "faceted")
     wall_s = time.perf_counter() - t0
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert {p.name for p in out.iterdir()} == EXPECTED
+    assert {p.name for p in out.iterdir()} == EXPECTED | {"state"}  # state: for variants
     assert (out / "model.step").read_bytes().startswith(b"ISO-10303-21")
     report = json.loads((out / "report.json").read_text())
     assert report["valid_solid"] is True
@@ -49,11 +49,7 @@ def test_invalid_input_exit_2_one_line_no_traceback(tmp_path: Path, case: str) -
     assert len(lines) == 1 and code in lines[0] and "Traceback" not in proc.stderr
 
 
-def test_not_yet_supported_and_missing_file_exit_2(tmp_path: Path, knuckle_stl: Path) -> None:
-    proc = _run(tmp_path, str(knuckle_stl), "--out", str(tmp_path / "o"), "--design-space",
-                str(knuckle_stl), "-q")
-    assert proc.returncode == 2 and "not_yet_supported" in proc.stderr
-    assert "Traceback" not in proc.stderr
+def test_missing_file_exit_2(tmp_path: Path, knuckle_stl: Path) -> None:
     proc = _run(tmp_path, str(tmp_path / "missing.stl"), "--out", str(tmp_path / "o"))
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
 

@@ -38,7 +38,7 @@ def test_end_to_end_on_postgres_and_redis(make_stack, tmp_path: Path, postgres_u
                                           redis_url: str, knuckle_stl: Path) -> None:
     stack = _stack(make_stack, tmp_path, postgres_url, redis_url)
     stack.start_worker()
-    result = end_to_end(stack.base_url, knuckle_stl, tmp_path)
+    result = end_to_end(stack.base_url, knuckle_stl, tmp_path, params={})  # server defaults
     assert not (tmp_path / "data" / "to2cad.sqlite3").exists()  # the ledger is PostgreSQL
     sizes = ", ".join(f"{k} {v / 1e6:.2f} MB" for k, v in sorted(result["sizes"].items()))
     report = result["report"]

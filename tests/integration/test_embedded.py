@@ -11,16 +11,18 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.integration.conftest import TIMINGS, TO2CAD, service_env
+from tests.integration.conftest import SERVE_STOP_BOUND_S, TIMINGS, TO2CAD, service_env
 from tests.integration.flows import end_to_end, pid_alive, poll, submit, wait_stopped
 from tests.integration.samples import bad_inputs, box_stl
 
 pytestmark = pytest.mark.integration
 
 
-def _serve(make_stack, tmp_path: Path, **extra: str):  # type: ignore[no-untyped-def]
-    data_dir = tmp_path / "data"
+def _serve(make_stack, tmp_path: Path, data_dir: Path | None = None,  # type: ignore[no-untyped-def]
+           **extra: str):
+    data_dir = data_dir or tmp_path / "data"
     stack = make_stack(service_env(data_dir=str(data_dir), **extra), [*TO2CAD, "serve"])
+    stack.api_must_exit_within_s = SERVE_STOP_BOUND_S  # else the teardown fails
     stack.start_api()
     return stack, data_dir
 
@@ -145,11 +147,37 @@ def test_serve_takes_its_worker_down_with_it(make_stack, tmp_path: Path, sig: in
     workers = _children(stack.api.pid)
     assert len(workers) == 1
     os.kill(stack.api.pid, sig)  # the serve process only, not its group
+    started = time.monotonic()
     stack.api.process.wait(timeout=30)  # type: ignore[union-attr]
+    if sig == signal.SIGTERM:
+        assert time.monotonic() - started < SERVE_STOP_BOUND_S
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline and any(pid_alive(p) for p in workers):
         time.sleep(0.2)
     assert not any(pid_alive(p) for p in workers)
+
+
+def test_serve_stopped_mid_job_exits_at_once_and_runs_the_job_when_restarted(
+        make_stack, tmp_path: Path) -> None:
+    """SIGTERM to serve's group with a job running and its event stream open: serve
+    and its worker tree are gone within the bound, and the next serve re-runs the job."""
+    stack, data_dir = _serve(make_stack, tmp_path)
+    assert stack.api is not None
+    with stack.client() as client:
+        job = submit(client, box_stl(), params={})  # the defaults: several seconds
+        poll(client, job["id"], condition=lambda j: j["status"] == "running")
+    with socket.create_connection(("127.0.0.1", stack.port), timeout=10) as stream:
+        stream.sendall(f"GET /v1/jobs/{job['id']}/events HTTP/1.1\r\nHost: x\r\n\r\n".encode())
+        assert stream.recv(4096).startswith(b"HTTP/1.1 200")
+        started = time.perf_counter()
+        stack.api.stop(must_exit_within_s=SERVE_STOP_BOUND_S)
+        took_s = time.perf_counter() - started
+    TIMINGS.append(f"serve stop (SIGTERM to its group) with a job running and its event "
+                   f"stream open: {took_s:.1f} s")
+    again, _ = _serve(make_stack, tmp_path, data_dir=data_dir)
+    with again.client() as client:
+        done = poll(client, job["id"], timeout_s=120)
+    assert done["status"] == "succeeded" and done["attempts"] == 2, done
 
 
 def _children(pid: int) -> list[int]:

@@ -33,7 +33,8 @@ def test_success_writes_every_artifact(tmp_path: Path, capsys: pytest.CaptureFix
     model.write_bytes(box_stl())
     out = tmp_path / "out"
     assert main(["reconstruct", str(model), "--out", str(out), "--quiet"]) == 0
-    assert {p.name for p in out.iterdir()} == EXPECTED
+    assert {p.name for p in out.iterdir()} == EXPECTED | {"state"}
+    assert {p.name for p in (out / "state").iterdir()} == {"analysis.npz", "params.json"}
     assert json.loads((out / "report.json").read_text())["valid_solid"] is True
     assert (out / "model.step").read_bytes().startswith(b"ISO-10303-21")
 
@@ -58,15 +59,6 @@ def test_missing_file_and_bad_option_exit_2(tmp_path: Path, capsys: pytest.Captu
     with pytest.raises(SystemExit) as info:
         main(["reconstruct", "x.stl", "--out", "o", "--strategy", "magic"])
     assert info.value.code == 2
-
-
-def test_not_yet_supported_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    model = tmp_path / "box.stl"
-    model.write_bytes(box_stl())
-    assert main(["reconstruct", str(model), "--out", str(tmp_path / "o"), "-q",
-                 "--thickness-scale", "1.3"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "not_yet_supported" in err[0]
 
 
 def test_load_case_end_to_end(tmp_path: Path) -> None:

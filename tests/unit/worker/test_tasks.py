@@ -6,8 +6,6 @@ The task function is called in-process (``_reconstruct``); the Celery path
 
 from __future__ import annotations
 
-import threading
-import time
 import uuid
 from pathlib import Path
 
@@ -17,7 +15,7 @@ from jobs.runtime import Runtime, open_runtime
 from jobs.settings import Settings
 from jobs.states import JobStatus
 from tests.integration.samples import box_stl
-from worker.tasks import _reconstruct
+from worker.tasks import _memory_ceiling, _reconstruct
 
 EXPECTED = {"model.step", "preview.glb", "mesh.msh", "mesh.inp", "mesh.bdf", "mesh.vtu",
             "report.json", "report.html", "skeleton.ply", "medial.npz"}
@@ -47,8 +45,8 @@ def test_success_stores_every_artifact_with_its_hash(rt: Runtime) -> None:
         data = rt.storage.read_bytes(job_id, "artifacts", artifact.name)
         assert hashlib.sha256(data).hexdigest() == artifact.sha256 and len(data) == artifact.size
     assert rt.storage.read_bytes(job_id, "artifacts", "model.step").startswith(b"ISO-10303-21")
-    assert [s.stage for s in job.stages] == ["ingest", "prepare", "medial", "reconstruct",
-                                             "export", "verify"]
+    assert [s.stage for s in job.stages] == ["ingest", "prepare", "medial", "decompose",
+                                             "reconstruct", "export", "verify"]
     assert job.worker and job.attempts == 1 and job.fraction == 1.0
 
 
@@ -80,14 +78,6 @@ def test_invalid_input_fails_with_its_code(rt: Runtime) -> None:
     assert job.error_code == "malformed_ascii_stl" and job.artifacts == ()
 
 
-def test_not_yet_supported_option_fails_fast(rt: Runtime) -> None:
-    job_id = _submit(rt, box_stl(), {"thickness_scale": 1.25})
-    _reconstruct(rt, job_id)
-    job = rt.ledger.get(job_id)
-    assert job is not None and job.status is JobStatus.FAILED
-    assert job.error_code == "not_yet_supported"
-
-
 def test_bug_becomes_internal_error_and_the_task_returns(rt: Runtime) -> None:
     job_id = _submit(rt, box_stl(), {"strategy": 42})  # cannot happen through the API
     _reconstruct(rt, job_id)
@@ -108,24 +98,115 @@ def test_deleted_job_is_dropped(rt: Runtime) -> None:
     _reconstruct(rt, "f" * 32)  # no row: nothing to do, no exception
 
 
-def test_cancel_mid_run_stops_at_the_next_progress_report(rt: Runtime) -> None:
+def test_cancel_mid_run_stops_at_the_next_progress_report(
+        rt: Runtime, monkeypatch: pytest.MonkeyPatch) -> None:
+    # The user's cancel lands in the ledger right after the task recorded "prepare" (a
+    # watcher thread polling for that stage missed it when prepare ran within one GIL
+    # slice): the task must stop at its next progress report, with no artifacts.
     job_id = _submit(rt, box_stl())
     seen: list[str] = []
+    record = rt.ledger.record_progress
 
-    def cancel_when_prepare_starts() -> None:
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            job = rt.ledger.get(job_id)
-            if job is not None and job.stage and job.stage.startswith("prepare"):
-                seen.append(job.stage)
-                rt.ledger.cancel(job_id)
-                return
-            time.sleep(0.002)
+    def record_then_cancel(job: str, stage: str, fraction: float) -> JobStatus | None:
+        status = record(job, stage, fraction)
+        seen.append(stage)
+        if stage.startswith("prepare") and len([s for s in seen if s.startswith("prepare")]) == 1:
+            rt.ledger.cancel(job)
+        return status
 
-    watcher = threading.Thread(target=cancel_when_prepare_starts)
-    watcher.start()
+    monkeypatch.setattr(rt.ledger, "record_progress", record_then_cancel)
     _reconstruct(rt, job_id)
-    watcher.join()
     job = rt.ledger.get(job_id)
-    assert seen and job is not None and job.status is JobStatus.CANCELLED
+    assert job is not None and job.status is JobStatus.CANCELLED
     assert job.artifacts == ()
+    first_prepare = next(i for i, s in enumerate(seen) if s.startswith("prepare"))
+    assert len(seen) == first_prepare + 2  # one more report, then it stopped
+    assert not any(s.startswith(("medial", "reconstruct")) for s in seen)
+
+
+def _variant(rt: Runtime, parent_id: str, params: dict) -> str:
+    """A variant row as the API makes it (app/variants.py)."""
+    parent = rt.ledger.get(parent_id)
+    assert parent is not None
+    job_id = uuid.uuid4().hex
+    rt.ledger.create({**parent.params, **params},
+                     {**parent.inputs, "source_job": parent.inputs.get("source_job", parent_id)},
+                     job_id=job_id, parent_id=parent_id)
+    return job_id
+
+
+def test_variant_reuses_the_stored_analysis(rt: Runtime) -> None:
+    parent_id = _submit(rt, box_stl(), {"strategy": "faceted", "target_faces": 400})
+    _reconstruct(rt, parent_id)
+    assert rt.storage.exists(parent_id, "state", "analysis.npz")
+    assert "analysis.npz" not in {a.name for a in rt.ledger.get(parent_id).artifacts}
+    variant_id = _variant(rt, parent_id, {"thickness_scale": 1.25})
+    _reconstruct(rt, variant_id)
+    job = rt.ledger.get(variant_id)
+    assert job is not None and job.status is JobStatus.SUCCEEDED, job
+    assert [s.stage for s in job.stages] == ["reconstruct", "export", "verify"]
+    assert {a.name for a in job.artifacts} == EXPECTED
+    import json
+    report = json.loads(rt.storage.read_bytes(variant_id, "artifacts", "report.json"))
+    assert report["compared_against"] == "thickness_scaled_input"
+    assert report["thickness_scale"]["volume_change_vs_input_pct"] > 20
+    assert not rt.storage.exists(variant_id, "state", "analysis.npz")
+
+
+def test_variant_without_parent_state_fails_parent_state_missing(rt: Runtime) -> None:
+    parent_id = _submit(rt, box_stl(), {"strategy": "faceted"})
+    rt.ledger.start_attempt(parent_id)
+    rt.ledger.finish(parent_id, JobStatus.SUCCEEDED)  # "ran before variants existed"
+    variant_id = _variant(rt, parent_id, {"thickness_scale": 1.25})
+    _reconstruct(rt, variant_id)
+    job = rt.ledger.get(variant_id)
+    assert job is not None and job.status is JobStatus.FAILED
+    assert job.error_code == "parent_state_missing" and parent_id in (job.error_message or "")
+
+
+def _mapped_mb() -> int:
+    return int(Path("/proc/self/statm").read_text().split()[0]) * 4096 // 2**20
+
+
+# Headroom that leaves the ceiling close (under tasks.CEILING_HEADROOM_MB) but big enough
+# for the interpreter's own small allocations: with 1 MB, CI saw Python's allocator fail
+# before libpq did, so the MemoryError had no DatabaseError behind it.
+NEAR_CEILING_MB = 12
+
+
+def test_memory_ceiling_reports_libpq_out_of_memory_as_memory_error(postgres_url: str) -> None:
+    # CI saw this: under the ceiling libpq failed first, and psycopg's DatabaseError
+    # "out of memory for query result" failed the job as internal_error.
+    import sqlalchemy as sa
+
+    engine = sa.create_engine(postgres_url)
+    with engine.connect() as conn:
+        conn.execute(sa.text("select 1"))
+        with pytest.raises(MemoryError) as caught, _memory_ceiling(_mapped_mb() + NEAR_CEILING_MB):
+            conn.execute(sa.text("select repeat('x', 64000000)")).all()
+    assert isinstance(caught.value.__cause__, sa.exc.DatabaseError)
+    assert "memory" in str(caught.value)
+    engine.dispose()
+
+
+def test_memory_ceiling_reports_enomem_as_memory_error_and_passes_other_errors() -> None:
+    import mmap
+
+    with pytest.raises(MemoryError) as caught, _memory_ceiling(_mapped_mb() + NEAR_CEILING_MB):
+        mmap.mmap(-1, 2**30)
+    assert isinstance(caught.value.__cause__, OSError)
+    with pytest.raises(ValueError), _memory_ceiling(_mapped_mb() + 64):
+        raise ValueError("not memory")
+    with pytest.raises(OSError), _memory_ceiling(_mapped_mb() + 64):
+        open("/nonexistent/file")
+
+
+def test_memory_ceiling_reports_any_failure_at_the_ceiling_as_memory_error() -> None:
+    # CI saw a SystemError (a C extension's unchecked malloc) fail a job under the ceiling
+    # as internal_error. At the ceiling, whatever fails is the ceiling.
+    with pytest.raises(MemoryError) as caught, _memory_ceiling(_mapped_mb() + NEAR_CEILING_MB):
+        raise SystemError("error return without exception set")
+    assert isinstance(caught.value.__cause__, SystemError)
+    assert "SystemError" in str(caught.value)
+    with pytest.raises(SystemError), _memory_ceiling(_mapped_mb() + 256):
+        raise SystemError("not at the ceiling")
