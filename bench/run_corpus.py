@@ -6,10 +6,14 @@ and, as raw JSON, to ``bench/results/<timestamp>.json``.
 
 Usage::
 
-    python bench/run_corpus.py [PATH ...] [--strategy auto] [--out docs/benchmarks.md]
+    python bench/run_corpus.py [PATH ...] [--strategy auto] [--companions]
+                               [--out docs/benchmarks.md]
 
 PATH is a folder (every ``*.stl`` in it except ``*_design_space.stl`` and
 ``*_non_design.stl``) or single files; the default is ``../shared/corpus``.
+With ``--companions`` each case also gets the files that sit next to it:
+``<case>_design_space.stl``, ``<case>_non_design.stl`` and the load cases
+``cases.json`` (the case is picked by the model's file name).
 """
 
 from __future__ import annotations
@@ -43,14 +47,40 @@ def _case_files(paths: list[Path]) -> list[Path]:
     return files
 
 
-def _run_one(stl: Path, strategy: str) -> dict:
+def _companions(stl: Path) -> dict[str, bytes]:
+    """The design-space / non-design meshes and load case stored next to ``stl``."""
+    found = {}
+    for role, path in (("design_space", stl.with_name(f"{stl.stem}_design_space.stl")),
+                       ("non_design", stl.with_name(f"{stl.stem}_non_design.stl")),
+                       ("load_case", stl.with_name("cases.json"))):
+        if path.exists():
+            found[role] = path.read_bytes()
+    return found
+
+
+def _attempts(report: dict) -> str:
+    """'analytical: failed gates a, b; polygonal: passed' — why each strategy won or lost."""
+    parts = []
+    for a in report.get("attempts", []):
+        if a.get("passed"):
+            parts.append(f"{a['strategy']}: passed")
+        elif a.get("error"):
+            parts.append(f"{a['strategy']}: {str(a['error'])[:60]}")
+        else:
+            failed = [g["name"] for g in a.get("gates", []) if not g.get("passed")]
+            parts.append(f"{a['strategy']}: failed {', '.join(failed)}")
+    return "; ".join(parts)
+
+
+def _run_one(stl: Path, strategy: str, companions: bool) -> dict:
     """Run one case in this process (called in the child) and return its figures."""
     from pipeline.params import ReconstructParams, Strategy
     from pipeline.run import JobInputs, run_pipeline
 
+    extra = _companions(stl) if companions else {}
     started = time.perf_counter()
     output = run_pipeline(
-        JobInputs(model=stl.read_bytes(), model_filename=stl.name),
+        JobInputs(model=stl.read_bytes(), model_filename=stl.name, **extra),
         ReconstructParams(strategy=Strategy(strategy)),
     )
     wall_s = time.perf_counter() - started
@@ -68,11 +98,15 @@ def _run_one(stl: Path, strategy: str) -> dict:
         "p95_mm": report.get("distance", {}).get("p95_mm"),
         "p95_pct_diag": report.get("distance", {}).get("p95_pct_diag"),
         "artifact_bytes": {name: len(data) for name, data in output.artifacts.items()},
+        "companions": sorted(extra),
+        "n_primitives": len(report.get("ideal_geometry", {}).get("primitives", [])),
+        "attempts": _attempts(report),
     }
 
 
-def _run_in_child(stl: Path, strategy: str, timeout_s: float) -> dict:
-    cmd = [sys.executable, __file__, "--child", str(stl), "--strategy", strategy]
+def _run_in_child(stl: Path, strategy: str, timeout_s: float, companions: bool) -> dict:
+    cmd = [sys.executable, __file__, "--child", str(stl), "--strategy", strategy,
+           *(["--companions"] if companions else [])]
     try:
         proc = subprocess.run(
             cmd, capture_output=True, text=True, timeout=timeout_s, cwd=REPO, check=False
@@ -98,7 +132,7 @@ def _table(results: list[dict], stage_names: list[str]) -> str:
         ["case", "wall s"]
         + [f"{s} s" for s in stage_names]
         + ["peak RSS MB", "strategy", "valid", "faces", "vol dev %", "p95 mm", "p95 % diag",
-           "STEP kB", "GLB kB", "msh kB"]
+           "STEP kB", "GLB kB", "msh kB", "ideal primitives", "attempts"]
     )
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in results:
@@ -116,6 +150,7 @@ def _table(results: list[dict], stage_names: list[str]) -> str:
                 _fmt(sizes.get("model.step", 0) / 1024, ".0f"),
                 _fmt(sizes.get("preview.glb", 0) / 1024, ".0f"),
                 _fmt(sizes.get("mesh.msh", 0) / 1024, ".0f"),
+                _fmt(r.get("n_primitives"), "d"), r.get("attempts", "") or "–",
             ]
         )
         lines.append("| " + " | ".join(row) + " |")
@@ -137,13 +172,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("paths", nargs="*", type=Path, default=[DEFAULT_CORPUS])
     parser.add_argument("--strategy", default="auto")
+    parser.add_argument("--companions", action="store_true",
+                        help="pass <case>_design_space/_non_design.stl and cases.json too")
     parser.add_argument("--out", type=Path, default=REPO / "docs" / "benchmarks.md")
     parser.add_argument("--timeout", type=float, default=1800.0, help="per case, seconds")
     parser.add_argument("--child", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
 
     if args.child:
-        print(json.dumps(_run_one(args.child, args.strategy)))
+        print(json.dumps(_run_one(args.child, args.strategy, args.companions)))
         return 0
 
     files = _case_files(args.paths)
@@ -152,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     for stl in files:
         print(f"{stl.name} …", flush=True)
-        result = _run_in_child(stl, args.strategy, args.timeout)
+        result = _run_in_child(stl, args.strategy, args.timeout, args.companions)
         print("   ", result.get("error") or f"{result['wall_s']:.1f} s", flush=True)
         results.append(result)
 
@@ -167,7 +204,8 @@ def main(argv: list[str] | None = None) -> int:
         ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=REPO
     ).stdout.strip()
     section = (
-        f"## Corpus run {stamp} (commit {commit or '?'}, strategy `{args.strategy}`)\n\n"
+        f"## Corpus run {stamp} (commit {commit or '?'}, strategy `{args.strategy}`"
+        f"{', with design-space/non-design/load-case files' if args.companions else ''})\n\n"
         f"Machine: {machine}. Each case in its own process; 'wall s' is `run_pipeline` "
         "alone (imports excluded); peak RSS is the whole child process.\n\n"
         + _table(results, stage_names)
