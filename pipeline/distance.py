@@ -18,7 +18,7 @@ from scipy.spatial import cKDTree
 from .mesh import Mesh, triangle_areas
 from .tolerances import DISTANCE_MAX_TRIANGLE_RADIUS_FRACTION, DISTANCE_SAMPLES
 
-__all__ = ["sample_surface", "point_triangle_distance", "point_mesh_distance",
+__all__ = ["nearest_on_mesh", "sample_surface", "point_triangle_distance", "point_mesh_distance",
            "two_sided_distance"]
 
 
@@ -70,30 +70,50 @@ def point_triangle_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray,
 def point_mesh_distance(points: np.ndarray, mesh: Mesh, *, k: int = 8,
                         chunk: int = 4096) -> np.ndarray:
     """(n,) exact distances (mm) from points (n, 3) to the surface of ``mesh``."""
+    return nearest_on_mesh(points, mesh, k=k, chunk=chunk)[0]
+
+
+def nearest_on_mesh(points: np.ndarray, mesh: Mesh, *, k: int = 8,
+                    chunk: int = 4096) -> tuple[np.ndarray, np.ndarray]:
+    """(n,) exact distances (mm) from points (n, 3) to the surface of ``mesh`` and (n, 3)
+    the unit normal of the triangle each point is nearest (winding as in ``mesh``)."""
     target = DISTANCE_MAX_TRIANGLE_RADIUS_FRACTION * max(mesh.bbox_diagonal_mm, 1e-12)
     tris = _subdivide(mesh.triangles, target)
     centroids = tris.mean(axis=1)
     r_max = float(np.linalg.norm(tris - centroids[:, None], axis=2).max())
     tree = cKDTree(centroids)
     k = min(k, len(tris))
-    out = np.empty(len(points))
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    dist = np.empty(len(points))
+    nearest = np.empty(len(points), dtype=np.int64)
     for start in range(0, len(points), chunk):
         p = points[start:start + chunk]
+        rows = np.arange(len(p))
         _, near = tree.query(p, k=k)
         near = near.reshape(len(p), k)
         rep = np.repeat(p, k, axis=0)
         t = tris[near.ravel()]
-        upper = point_triangle_distance(rep, t[:, 0], t[:, 1], t[:, 2]).reshape(-1, k).min(axis=1)
+        first = point_triangle_distance(rep, t[:, 0], t[:, 1], t[:, 2]).reshape(-1, k)
+        pick = first.argmin(axis=1)
+        upper, upper_tri = first[rows, pick], near[rows, pick]
         lists = tree.query_ball_point(p, upper + r_max + 1e-12)
         counts = np.fromiter((len(c) for c in lists), dtype=np.int64, count=len(p))
         cand = np.fromiter((i for c in lists for i in c), dtype=np.int64, count=counts.sum())
-        owner = np.repeat(np.arange(len(p)), counts)
+        owner = np.repeat(rows, counts)
         t = tris[cand]
         d = point_triangle_distance(p[owner], t[:, 0], t[:, 1], t[:, 2])
-        best = np.full(len(p), np.inf)
-        np.minimum.at(best, owner, d)
-        out[start:start + chunk] = np.minimum(best, upper)
-    return out
+        order = np.lexsort((d, owner))  # per point, its nearest candidate first
+        head = order[np.r_[True, owner[order][1:] != owner[order][:-1]]] if len(order) else order
+        best, best_tri = upper.copy(), upper_tri.copy()
+        better = d[head] < best[owner[head]]
+        best[owner[head][better]] = d[head][better]
+        best_tri[owner[head][better]] = cand[head][better]
+        dist[start:start + chunk] = best
+        nearest[start:start + chunk] = best_tri
+    t = tris[nearest]
+    normals = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    normals /= np.maximum(np.linalg.norm(normals, axis=1), 1e-300)[:, None]
+    return dist, normals
 
 
 def two_sided_distance(reference: Mesh, candidate: Mesh, *, n_samples: int = DISTANCE_SAMPLES,

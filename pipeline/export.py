@@ -12,11 +12,15 @@ from typing import Any
 import numpy as np
 
 from .errors import ExportFailed
-from .fea import FeaMesh, fea_mesh
+from .fea import FeaMesh, fea_mesh, transfer_named_groups
 from .medial.axis import MedialAxis
 from .mesh import Mesh
 from .progress import ProgressFn, guard, reraise_if_host
-from .tolerances import FEA_ELEMENT_SIZE_FRACTION, SKELETON_GLB_MAX_FACES
+from .tolerances import (
+    FEA_ELEMENT_SIZE_FRACTION,
+    FEA_NAME_TRANSFER_SIZE_FRACTION,
+    SKELETON_GLB_MAX_FACES,
+)
 
 __all__ = ["ExportResult", "export", "preview_glb", "default_element_size_mm",
            "RECONSTRUCTION_NODE", "GHOST_NODE", "SKELETON_NODE"]
@@ -61,6 +65,9 @@ def export(
     fallback_surface : a closed surface without self-intersections (the prepared
         mesh) that is filled with tets when neither the STEP nor its tessellation
         can be (patches cut by exact holes can tessellate into touching facets).
+
+    A tet mesh filled from a surface gets the STEP's named faces (``bolt_hole_1`` …)
+    by distance (:func:`~pipeline.fea.transfer_named_groups`).
     """
     progress = guard(on_step)
     progress("preview", 0.0)
@@ -87,6 +94,8 @@ def export(
                 f"neither the STEP ({exc.message}) nor its tessellation ({again.message}) "
                 "could be meshed; the FEA mesh fills the prepared input mesh instead"),
                 on_step=lambda name, f: progress(name, 0.7 + 0.3 * f))
+        fea = transfer_named_groups(step, fea,
+                                    tolerance_mm=FEA_NAME_TRANSFER_SIZE_FRACTION * size)
     artifacts = {"preview.glb": glb, "mesh.msh": fea.msh, "mesh.inp": fea.inp,
                  "mesh.vtu": fea.vtu}
     return ExportResult(artifacts=artifacts, fea=fea, report={"fea": dict(fea.stats)})

@@ -21,7 +21,7 @@ import os
 import tempfile
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -33,13 +33,14 @@ from .progress import reraise_if_host
 from .tolerances import (
     FEA_MIN_SICN_ORDER2,
     FEA_MIN_SIZE_FRACTION,
+    FEA_NAME_TRANSFER_MAX_ANGLE_DEG,
     FEA_NETGEN_BELOW_SICN,
     GMSH_MAX_RETRIES,
     GMSH_SURFACE_TIMEOUT_S,
     GMSH_TET_TIMEOUT_S,
 )
 
-__all__ = ["FeaMesh", "fea_mesh", "surface_mesh_ok", "named_groups"]
+__all__ = ["FeaMesh", "fea_mesh", "surface_mesh_ok", "named_groups", "transfer_named_groups"]
 
 _GMSH_LOCK = threading.Lock()
 _TET4, _TET10 = 4, 11
@@ -80,6 +81,56 @@ def named_groups(fea: FeaMesh, skin: np.ndarray) -> dict[str, np.ndarray]:
         rows = [key[k] for k in map(tuple, np.sort(tris, axis=1).tolist()) if k in key]
         out[name] = np.asarray(skin)[np.asarray(rows, dtype=np.int64)].reshape(-1, 3)
     return out
+
+
+def transfer_named_groups(step: bytes, fea: FeaMesh, *, tolerance_mm: float) -> FeaMesh:
+    """``fea`` with the STEP's named faces as face groups, found by distance.
+
+    For a tet mesh filled from a surface instead of the STEP (export's fallbacks), whose
+    boundary triangles have no CAD face behind them: a boundary triangle joins a named
+    group when its centroid and corners are within ``tolerance_mm`` of that face (so it
+    does not spill over the face's rim) and its normal is within
+    ``FEA_NAME_TRANSFER_MAX_ANGLE_DEG`` of the face's there (either sense: the sense of
+    a face read back from STEP is not the solid's). An unreadable STEP or one without
+    names returns ``fea`` unchanged.
+    """
+    from .brep import tessellate
+    from .distance import nearest_on_mesh
+    from .fea_formats import skin_triangles
+    from .ingest import weld
+    from .step_names import read_face_names
+
+    try:
+        names = read_face_names(step)
+    except ExportFailed:
+        return fea
+    if not names:
+        return fea
+    skin = skin_triangles(fea.tets, fea.nodes)
+    corners = fea.nodes[skin]
+    centroids = corners.mean(axis=1)
+    normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    normals /= np.maximum(np.linalg.norm(normals, axis=1), 1e-300)[:, None]
+    cos_max = np.cos(np.radians(FEA_NAME_TRANSFER_MAX_ANGLE_DEG))
+    groups: dict[str, np.ndarray] = {}
+    for name, faces in names.items():
+        triangles = np.concatenate([tessellate(f, tolerance_mm / 4).triangles for f in faces])
+        near = np.flatnonzero(((centroids >= triangles.min(axis=(0, 1)) - tolerance_mm)
+                               & (centroids <= triangles.max(axis=(0, 1)) + tolerance_mm)
+                               ).all(axis=1))
+        if not near.size:
+            continue
+        points = np.concatenate([centroids[near], corners[near].reshape(-1, 3)])
+        dist, face_normals = nearest_on_mesh(points, weld(triangles))
+        agree = np.abs(np.einsum("ij,ij->i", face_normals[:len(near)], normals[near])) >= cos_max
+        on_face = (dist[:len(near)] <= tolerance_mm) & (
+            dist[len(near):].reshape(-1, 3).max(axis=1) <= tolerance_mm)
+        rows = near[on_face & agree]
+        if rows.size:
+            groups[name] = skin[rows]
+    stats = {**fea.stats, "named_groups": {n: int(len(t)) for n, t in groups.items()},
+             "named_groups_found_within_mm": tolerance_mm}
+    return replace(fea, face_groups=groups, stats=stats)
 
 
 def surface_mesh_ok(step: bytes, element_size_mm: float, *,

@@ -62,6 +62,14 @@ FEA_MIN_SIZE_FRACTION: float = 0.25
 FEA_MIN_SICN_ORDER2: float = 0.0
 #: Run gmsh's Netgen optimiser when the linear mesh's min SICN is below this.
 FEA_NETGEN_BELOW_SICN: float = 0.1
+#: A tet mesh filled from a surface instead of the STEP (export's fallbacks) gets the
+#: STEP's named faces (``bolt_hole_1`` …) as the boundary triangles whose centroid lies
+#: within this fraction of the element size of the named face, with a normal within
+#: FEA_NAME_TRANSFER_MAX_ANGLE_DEG of the face's. Half an element: the prepared mesh
+#: lies 0.1-0.3 mm off an exact hole (its fit residual) where elements are 1.8 mm, and
+#: walls are at least two elements thick, so the far wall is never in reach.
+FEA_NAME_TRANSFER_SIZE_FRACTION: float = 0.5
+FEA_NAME_TRANSFER_MAX_ANGLE_DEG: float = 30.0
 #: Wall-clock limit (s) of one gmsh child process (pipeline/gmsh_child.py) making
 #: the FEA tet mesh of a STEP or of a surface, start-up and file writing included.
 #: Normal corpus FEA meshes (<= FEA_MAX_TETS) take 3-30 s on the 2-core box (export

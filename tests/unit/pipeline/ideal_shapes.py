@@ -12,8 +12,9 @@ PLATE_HOLES = ((12.0, 10.0, 3.0), (45.0, 12.0, 4.0), (30.0, 28.0, 2.5))
 PLATE_SIZE = (60.0, 40.0, 5.0)
 
 
-def drilled_plate_mesh(deflection_mm: float = 0.02) -> Mesh:
-    """The plate with its three through holes (z axis), tessellated by OCC and welded."""
+def drilled_plate_mesh(deflection_mm: float = 0.02, radius_offset_mm: float = 0.0) -> Mesh:
+    """The plate with its three through holes (z axis, radii grown by
+    ``radius_offset_mm``), tessellated by OCC and welded."""
     from OCP.BRepAlgoAPI import BRepAlgoAPI_Cut
     from OCP.BRepPrimAPI import BRepPrimAPI_MakeBox, BRepPrimAPI_MakeCylinder
     from OCP.gp import gp_Ax2, gp_Dir, gp_Pnt
@@ -22,7 +23,8 @@ def drilled_plate_mesh(deflection_mm: float = 0.02) -> Mesh:
 
     shape = BRepPrimAPI_MakeBox(*PLATE_SIZE).Shape()
     for x, y, r in PLATE_HOLES:
-        cyl = BRepPrimAPI_MakeCylinder(gp_Ax2(gp_Pnt(x, y, -1.0), gp_Dir(0, 0, 1)), r, 7.0)
+        cyl = BRepPrimAPI_MakeCylinder(gp_Ax2(gp_Pnt(x, y, -1.0), gp_Dir(0, 0, 1)),
+                                       r + radius_offset_mm, 7.0)
         cut = BRepAlgoAPI_Cut(shape, cyl.Shape())
         cut.Build()
         shape = cut.Shape()
