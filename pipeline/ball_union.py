@@ -23,7 +23,8 @@ import numpy as np
 from .errors import ReconstructionFailed
 from .mesh import Mesh
 
-__all__ = ["HoleCut", "ball_union_surface", "ball_union_surfaces", "ball_union_voxel"]
+__all__ = ["HoleCut", "ball_union_surface", "ball_union_surfaces", "ball_union_voxel",
+           "fill_small_voids", "zero_level_surface"]
 
 #: voxel edge as a fraction of the 10th-percentile radius (a wall of 2 r spans ~7 voxels)
 BALL_UNION_VOXEL_FRACTION = 0.3
@@ -75,8 +76,6 @@ def ball_union_surfaces(centres: np.ndarray, radii: np.ndarray,
                         voxel_mm: float | None = None) -> list[tuple[Mesh, dict[str, Any]]]:
     """:func:`ball_union_surface` once per set of holes in ``cuts``, on one grid: the
     balls are splatted once, each set is cut from its own copy of the field."""
-    from skimage.measure import marching_cubes
-
     c = np.ascontiguousarray(centres, dtype=np.float64)
     r = np.ascontiguousarray(radii, dtype=np.float64)
     keep = np.isfinite(r) & (r > 0) & np.isfinite(c).all(axis=1)
@@ -106,21 +105,30 @@ def ball_union_surfaces(centres: np.ndarray, radii: np.ndarray,
                       float(hole.radius_mm), float(hole.extent_mm[0]), float(hole.extent_mm[1]))
         if not (field < 0).any():
             raise ReconstructionFailed("The union of the medial balls is empty on its grid.")
-        n_voids = _fill_small_voids(field, -0.5 * h)
-        verts, faces, _, _ = marching_cubes(field, level=0.0, spacing=(h, h, h))
-        mesh = Mesh(np.asarray(verts, dtype=np.float64) + origin,
-                    np.asarray(faces, dtype=np.int64))
-        if mesh.volume_mm3 < 0:  # make it outward-wound whatever the library's convention
-            mesh = Mesh(mesh.vertices, mesh.faces[:, ::-1].copy())
+        n_voids = fill_small_voids(field, -0.5 * h)
+        mesh = zero_level_surface(field, origin, h)
         out.append((mesh, {"voxel_mm": float(h), "grid": [int(n) for n in shape],
                            "n_balls": int(len(r)), "n_holes_cut": len(holes),
                            "n_small_voids_filled": n_voids, "n_faces": mesh.n_faces}))
     return out
 
 
-def _fill_small_voids(field: np.ndarray, inside: float) -> int:
-    """Set ``inside`` into every enclosed pocket of outside voxels smaller than
-    ``BALL_UNION_MAX_VOID_VOXELS`` (gaps between balls deep in the material); the count."""
+def zero_level_surface(field: np.ndarray, origin: np.ndarray, h: float) -> Mesh:
+    """The outward-wound zero level set (marching cubes) of a signed-distance grid
+    (negative inside) with voxel edge ``h`` whose first voxel centre is ``origin``."""
+    from skimage.measure import marching_cubes
+
+    verts, faces, _, _ = marching_cubes(field, level=0.0, spacing=(h, h, h))
+    mesh = Mesh(np.asarray(verts, dtype=np.float64) + origin, np.asarray(faces, dtype=np.int64))
+    if mesh.volume_mm3 < 0:  # make it outward-wound whatever the library's convention
+        mesh = Mesh(mesh.vertices, mesh.faces[:, ::-1].copy())
+    return mesh
+
+
+def fill_small_voids(field: np.ndarray, inside: float) -> int:
+    """Set ``inside`` into every enclosed pocket of outside voxels (``field >= 0``)
+    smaller than ``BALL_UNION_MAX_VOID_VOXELS`` (gaps between balls deep in the
+    material, inverted folds of a tessellation); the count."""
     from scipy import ndimage
 
     labels, n = ndimage.label(field >= 0)

@@ -6,7 +6,7 @@ because the quality gates judge the STEP, not the in-memory shape.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -63,8 +63,8 @@ def export(
     fea_element_size_mm : tet size; None → a fraction of the bbox diagonal.
     skeleton : the medial axis, shown as the node ``skeleton`` coloured by 2r.
     fallback_surface : a closed surface without self-intersections (the prepared
-        mesh) that is filled with tets when neither the STEP nor its tessellation
-        can be (patches cut by exact holes can tessellate into touching facets).
+        mesh) that is filled with tets when neither the STEP, nor its tessellation,
+        nor that tessellation rebuilt on a voxel grid can be.
 
     A tet mesh filled from a surface gets the STEP's named faces (``bolt_hole_1`` …)
     by distance (:func:`~pipeline.fea.transfer_named_groups`).
@@ -78,27 +78,46 @@ def export(
         fea = fea_mesh(step, element_size_mm=size, order=fea_order,
                        on_step=lambda name, f: progress(name, 0.1 + 0.9 * f))
     except ExportFailed as exc:  # DESIGN §3.7: the surface's tet mesh always exists
-        from .fea_surface import surface_tet_mesh
-
-        progress("gmsh surface fallback", 0.5)
-        reason = (f"the STEP could not be meshed ({exc.message}); the FEA mesh fills the "
-                  "reconstruction's tessellated surface instead (no exact surface types)")
-        try:
-            fea = surface_tet_mesh(reconstruction, element_size_mm=size, reason=reason,
-                                   on_step=lambda name, f: progress(name, 0.5 + 0.2 * f))
-        except ExportFailed as again:
-            if fallback_surface is None:
-                raise
-            progress("gmsh prepared-mesh fallback", 0.7)
-            fea = surface_tet_mesh(fallback_surface, element_size_mm=size, reason=(
-                f"neither the STEP ({exc.message}) nor its tessellation ({again.message}) "
-                "could be meshed; the FEA mesh fills the prepared input mesh instead"),
-                on_step=lambda name, f: progress(name, 0.7 + 0.3 * f))
-        fea = transfer_named_groups(step, fea,
-                                    tolerance_mm=FEA_NAME_TRANSFER_SIZE_FRACTION * size)
+        fea = _surface_fea(step, reconstruction, fallback_surface, size, exc.message, progress)
     artifacts = {"preview.glb": glb, "mesh.msh": fea.msh, "mesh.inp": fea.inp,
                  "mesh.vtu": fea.vtu}
     return ExportResult(artifacts=artifacts, fea=fea, report={"fea": dict(fea.stats)})
+
+
+def _surface_fea(step: bytes, reconstruction: Mesh, prepared: Mesh | None, size: float,
+                 step_error: str, progress: ProgressFn) -> FeaMesh:
+    """export's fallbacks when the STEP cannot be meshed, in order: its tessellation,
+    that tessellation rebuilt on a voxel grid (faces that cut through each other make
+    gmsh refuse the first two), the prepared mesh; then the STEP's names by distance."""
+    from .fea_surface import surface_tet_mesh
+    from .resurface import resurfaced
+
+    progress("gmsh surface fallback", 0.5)
+    try:
+        fea = surface_tet_mesh(reconstruction, element_size_mm=size, reason=(
+            f"the STEP could not be meshed ({step_error}); the FEA mesh fills the "
+            "reconstruction's tessellated surface instead (no exact surface types)"),
+            on_step=lambda name, f: progress(name, 0.5 + 0.1 * f))
+    except ExportFailed as again:
+        failed = f"neither the STEP ({step_error}) nor its tessellation ({again.message})"
+        try:
+            progress("voxel surface fallback", 0.6)
+            surface, rebuilt = resurfaced(reconstruction, edge_mm=size)
+            change = 100.0 * (rebuilt["volume_mm3"] / rebuilt["input_volume_mm3"] - 1.0)
+            fea = surface_tet_mesh(surface, element_size_mm=size, reason=(
+                f"{failed} could be meshed; the FEA mesh fills the reconstruction rebuilt "
+                f"on a {rebuilt['voxel_mm']:.2g} mm voxel grid ({change:+.2f} % volume)"),
+                on_step=lambda name, f: progress(name, 0.7 + 0.1 * f))
+            fea = replace(fea, stats={**fea.stats, "resurfaced": rebuilt})
+        except ExportFailed as third:
+            if prepared is None:
+                raise
+            progress("gmsh prepared-mesh fallback", 0.8)
+            fea = surface_tet_mesh(prepared, element_size_mm=size, reason=(
+                f"{failed}, nor its voxel rebuild ({third.message}) could be meshed; the "
+                "FEA mesh fills the prepared input mesh instead"),
+                on_step=lambda name, f: progress(name, 0.8 + 0.2 * f))
+    return transfer_named_groups(step, fea, tolerance_mm=FEA_NAME_TRANSFER_SIZE_FRACTION * size)
 
 
 def default_element_size_mm(mesh: Mesh) -> float:

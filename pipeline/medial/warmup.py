@@ -17,8 +17,9 @@ from pipeline.mesh import Mesh
 
 
 def compile_kernels() -> float:
-    """Run the shrinking-ball MAT, the ideal-geometry region growing and the union-of-balls
-    splat once on a small sphere; returns the seconds it took."""
+    """Run the shrinking-ball MAT, the ideal-geometry region growing, the union-of-balls
+    splat and the voxel rebuild of a tessellation once on a small sphere; returns the
+    seconds it took."""
     import trimesh
 
     started = time.perf_counter()
@@ -34,4 +35,7 @@ def compile_kernels() -> float:
 
     ball_union_surface(np.zeros((1, 3)), np.array([10.0]),
                        holes=(HoleCut(np.zeros(3), np.array([0.0, 0.0, 1.0]), 3.0, (-5.0, 5.0)),))
+    from pipeline.resurface import resurfaced
+
+    resurfaced(mesh, edge_mm=4.0)
     return time.perf_counter() - started
