@@ -174,19 +174,41 @@ def _mapped_mb() -> int:
 NEAR_CEILING_MB = 12
 
 
+_LIBPQ_UNDER_THE_CEILING = """
+import sys
+from pathlib import Path
+
+import sqlalchemy as sa
+
+from worker.tasks import _memory_ceiling
+
+mapped_mb = int(Path("/proc/self/statm").read_text().split()[0]) * 4096 // 2**20
+engine = sa.create_engine(sys.argv[1])
+with engine.connect() as conn:
+    conn.execute(sa.text("select 1"))
+    try:
+        with _memory_ceiling(mapped_mb + int(sys.argv[2])):
+            conn.execute(sa.text("select repeat('x', 64000000)")).all()
+    except MemoryError as exc:
+        print(type(exc.__cause__).__name__, "memory" in str(exc))
+    else:
+        print("no error")
+"""
+
+
 def test_memory_ceiling_reports_libpq_out_of_memory_as_memory_error(postgres_url: str) -> None:
     # CI saw this: under the ceiling libpq failed first, and psycopg's DatabaseError
-    # "out of memory for query result" failed the job as internal_error.
-    import sqlalchemy as sa
+    # "out of memory for query result" failed the job as internal_error. It runs in a
+    # fresh interpreter: in the suite's own process, freed heap left from earlier tests
+    # held the 64 MB result without any new address space (CI: "DID NOT RAISE").
+    import subprocess
+    import sys
 
-    engine = sa.create_engine(postgres_url)
-    with engine.connect() as conn:
-        conn.execute(sa.text("select 1"))
-        with pytest.raises(MemoryError) as caught, _memory_ceiling(_mapped_mb() + NEAR_CEILING_MB):
-            conn.execute(sa.text("select repeat('x', 64000000)")).all()
-    assert isinstance(caught.value.__cause__, sa.exc.DatabaseError)
-    assert "memory" in str(caught.value)
-    engine.dispose()
+    done = subprocess.run([sys.executable, "-c", _LIBPQ_UNDER_THE_CEILING, postgres_url,
+                           str(NEAR_CEILING_MB)], capture_output=True, text=True, timeout=120,
+                          cwd=Path(__file__).resolve().parents[3])
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["DatabaseError", "True"], done.stdout
 
 
 def test_memory_ceiling_reports_enomem_as_memory_error_and_passes_other_errors() -> None:
