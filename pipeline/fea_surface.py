@@ -20,7 +20,7 @@ from .fea import FeaMesh, _arrays, _qualities, _session  # one gmsh session disc
 from .fea_formats import sicn_histogram
 from .gmsh_child import run_in_child
 from .mesh import Mesh
-from .tolerances import GMSH_TET_TIMEOUT_S
+from .tolerances import FEA_NETGEN_BELOW_SICN, GMSH_TET_TIMEOUT_S
 
 __all__ = ["surface_tet_mesh"]
 
@@ -85,9 +85,14 @@ def _surface_tet_mesh_here(vertices: np.ndarray, faces: np.ndarray, element_size
         sicn = _qualities(gmsh, _TET4)
         if sicn.size == 0:
             raise ExportFailed("gmsh produced no tetrahedra inside the surface.")
+        sicn_before = float(sicn.min())
+        if sicn_before < FEA_NETGEN_BELOW_SICN:  # as for a STEP (pipeline/fea.py)
+            gmsh.model.mesh.optimize("Netgen")
+            sicn = _qualities(gmsh, _TET4)
         nodes, tets, skin, _ = _arrays(gmsh, _TET4)
         stats: dict[str, Any] = {
             "source": "surface", "element_size_mm": element_size_mm, "order": 1,
+            "min_sicn_before_optimise": sicn_before,
             "n_tets": int(len(tets)), "n_nodes": int(len(nodes)), "min_sicn": float(sicn.min()),
             "mean_sicn": float(sicn.mean()), "n_inverted": int((sicn <= 0).sum()),
             "sicn_histogram": sicn_histogram(sicn),

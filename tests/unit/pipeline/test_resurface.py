@@ -52,6 +52,7 @@ def test_gmsh_refuses_a_folded_surface_and_fills_its_rebuild(folded_plate):
     surface, report = resurfaced(folded_plate, edge_mm=2.0)
     fea = surface_tet_mesh(surface, element_size_mm=2.0)
     assert fea.stats["n_inverted"] == 0
+    assert fea.stats["min_sicn"] >= fea.stats["min_sicn_before_optimise"]
     assert fea.nodes.min(axis=0) == pytest.approx([0, 0, 0], abs=0.1)
     assert fea.nodes.max(axis=0) == pytest.approx(PLATE_SIZE, abs=0.1)
     assert _tet_volume(fea.nodes, fea.tets) == pytest.approx(report["volume_mm3"], rel=0.01)
