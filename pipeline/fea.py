@@ -114,7 +114,15 @@ def transfer_named_groups(step: bytes, fea: FeaMesh, *, tolerance_mm: float) -> 
     cos_max = np.cos(np.radians(FEA_NAME_TRANSFER_MAX_ANGLE_DEG))
     groups: dict[str, np.ndarray] = {}
     for name, faces in names.items():
-        triangles = np.concatenate([tessellate(f, tolerance_mm / 4).triangles for f in faces])
+        parts = []
+        for face in faces:
+            try:
+                parts.append(tessellate(face, tolerance_mm / 4).triangles)
+            except ExportFailed:  # a face BRepMesh cannot mesh just gets no group
+                continue
+        if not parts:
+            continue
+        triangles = np.concatenate(parts)
         near = np.flatnonzero(((centroids >= triangles.min(axis=(0, 1)) - tolerance_mm)
                                & (centroids <= triangles.max(axis=(0, 1)) + tolerance_mm)
                                ).all(axis=1))
