@@ -25,6 +25,7 @@ import numpy as np
 from .ball_union import fill_small_voids, zero_level_surface
 from .errors import ExportFailed
 from .mesh import Mesh
+from .progress import reraise_if_host
 
 __all__ = ["resurfaced", "self_intersecting_faces"]
 
@@ -48,8 +49,19 @@ def resurfaced(surface: Mesh, *, edge_mm: float) -> tuple[Mesh, dict[str, Any]]:
     Raises
     ------
     ExportFailed
-        If the grid holds no material or the remeshed surface still intersects itself.
+        If the grid holds no material, the surface is open, the remeshed surface still
+        intersects itself, or a library step fails.
     """
+    try:
+        return _resurfaced(surface, edge_mm)
+    except ExportFailed:
+        raise
+    except Exception as exc:  # skimage / pymeshlab surprises: this fallback just fails
+        reraise_if_host(exc)
+        raise ExportFailed(f"The voxel rebuild failed: {type(exc).__name__}: {exc}") from exc
+
+
+def _resurfaced(surface: Mesh, edge_mm: float) -> tuple[Mesh, dict[str, Any]]:
     tris = np.ascontiguousarray(surface.triangles, dtype=np.float64)
     lo, hi = tris.min(axis=(0, 1)), tris.max(axis=(0, 1))
     h = RESURFACE_VOXEL_FRACTION * edge_mm
