@@ -28,12 +28,6 @@ def settings(tmp_path: Path) -> Settings:
     return Settings(data_dir=tmp_path / "data", max_upload_mb=0.05, log_level="WARNING")
 
 
-@pytest.fixture
-def client(settings: Settings) -> Iterator[TestClient]:
-    with TestClient(create_app(settings)) as c:
-        yield c
-
-
 def _leftovers(settings: Settings) -> list[Path]:
     """Files a refused request must not leave: uploads, job folders, queued messages."""
     folders = (settings.upload_tmp_dir, settings.storage_dir, settings.broker_dir / "queue")

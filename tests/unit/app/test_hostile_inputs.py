@@ -5,12 +5,10 @@ from __future__ import annotations
 import struct
 import time
 import warnings
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
-from app.main import create_app
 from jobs.settings import Settings
 from tests.integration.samples import binary_stl, box_stl, box_triangles
 
@@ -23,17 +21,6 @@ HOSTILE_NAMES = [
     "....//....//x.stl", "a/../../b.stl", "%2e%2e%2fx.stl", "model.stl\0.sh", ".hidden.stl",
     "CON", "x" * 5000 + ".stl", "résumé 模型.stl", "\n\r.stl", "",
 ]
-
-
-@pytest.fixture
-def settings(tmp_path: Path) -> Settings:
-    return Settings(data_dir=tmp_path / "data", log_level="WARNING")
-
-
-@pytest.fixture
-def client(settings: Settings) -> Iterator[TestClient]:
-    with TestClient(create_app(settings)) as c:
-        yield c
 
 
 @pytest.mark.parametrize("name", HOSTILE_NAMES)

@@ -6,12 +6,9 @@ from __future__ import annotations
 
 import json
 import warnings
-from collections.abc import Iterator
-from pathlib import Path
 
 import pytest
 
-from app.main import create_app
 from jobs.db import make_engine
 from jobs.keys import KeyStore
 from jobs.settings import Settings
@@ -21,17 +18,6 @@ from tests.integration.samples import box_stl
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
     from fastapi.testclient import TestClient
-
-
-@pytest.fixture
-def settings(tmp_path: Path) -> Settings:
-    return Settings(data_dir=tmp_path / "data", log_level="WARNING")
-
-
-@pytest.fixture
-def client(settings: Settings) -> Iterator[TestClient]:
-    with TestClient(create_app(settings)) as c:
-        yield c
 
 
 def _code(response, status: int) -> str:  # type: ignore[no-untyped-def]
