@@ -28,7 +28,8 @@ from .mesh import Mesh, signed_volume
 from .tolerances import MAX_HOLE_EDGES, MAX_UNDECIMATED_FACES, PREPARE_VOLUME_WARN_FRACTION
 from .topology import Body, edge_stats, split_bodies
 
-__all__ = ["PrepareResult", "prepare", "repair", "decimate", "orient_outward"]
+__all__ = ["PrepareResult", "prepare", "repair", "decimate", "orient_outward",
+           "self_intersecting_faces"]
 
 #: Decimation targets tried in turn, as multiples of the requested target.
 _TARGET_MULTIPLIERS = (1.0, 1.5, 2.5, 4.0)
@@ -200,12 +201,18 @@ def check_closed_mesh(mesh: Mesh) -> str | None:
     if not stats.is_closed_oriented:
         return (f"{stats.n_boundary} open / {stats.n_nonmanifold} non-manifold / "
                 f"{stats.n_misoriented} misoriented edges")
-    ms = _meshset(mesh)
-    ms.compute_selection_by_self_intersections_per_face()
-    n_self = int(ms.current_mesh().selected_face_number())
+    n_self = self_intersecting_faces(mesh)
     if n_self:
         return f"{n_self} self-intersecting faces"
     return None
+
+
+def self_intersecting_faces(mesh: Mesh) -> int:
+    """How many faces of ``mesh`` intersect another (pymeshlab; faces sharing a vertex
+    or an edge do not count)."""
+    ms = _meshset(mesh)
+    ms.compute_selection_by_self_intersections_per_face()
+    return int(ms.current_mesh().selected_face_number())
 
 
 def orient_outward(mesh: Mesh) -> Mesh:

@@ -25,9 +25,10 @@ import numpy as np
 from .ball_union import fill_small_voids, zero_level_surface
 from .errors import ExportFailed
 from .mesh import Mesh
+from .prepare import self_intersecting_faces
 from .progress import reraise_if_host
 
-__all__ = ["resurfaced", "self_intersecting_faces"]
+__all__ = ["resurfaced"]
 
 #: voxel edge as a fraction of the target edge length (the FEA element size)
 RESURFACE_VOXEL_FRACTION = 0.3
@@ -109,16 +110,6 @@ def _inside(crossings: np.ndarray) -> np.ndarray:
                 if 0 <= a < nx and 0 <= b < ny and not bad[a, b]]
         inside[i, j] = np.mean(near, axis=0) > 0.5 if near else False
     return inside
-
-
-def self_intersecting_faces(mesh: Mesh) -> int:
-    """How many faces of ``mesh`` intersect another (pymeshlab)."""
-    import pymeshlab
-
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(np.array(mesh.vertices), np.array(mesh.faces, dtype=np.int32)))
-    ms.compute_selection_by_self_intersections_per_face()
-    return int(ms.current_mesh().selected_face_number())
 
 
 def _remeshed(mesh: Mesh, edge_mm: float) -> Mesh:

@@ -13,7 +13,8 @@ from pipeline.export import export
 from pipeline.fea_surface import surface_tet_mesh
 from pipeline.ingest import weld
 from pipeline.mesh import Mesh
-from pipeline.resurface import resurfaced, self_intersecting_faces
+from pipeline.prepare import self_intersecting_faces
+from pipeline.resurface import resurfaced
 
 
 def _tet_volume(nodes: np.ndarray, tets: np.ndarray) -> float:
