@@ -27,7 +27,7 @@ ENV TO2CAD_DATA_DIR=/data \
     NUMBA_CACHE_DIR=/home/to2cad/numba-cache \
     PYTHONUNBUFFERED=1
 # Compile the numba medial kernels into the image (20-30 s once, not per container).
-RUN cd /tmp && python -c "from pipeline.medial.warmup import compile_kernels; compile_kernels()"
+RUN cd /tmp && python -c "from pipeline.run import compile_kernels; compile_kernels()"
 VOLUME ["/data"]
 EXPOSE 8000
 

@@ -30,7 +30,7 @@ from jobs.runtime import Runtime
 from jobs.settings import Settings
 from jobs.webhooks import InvalidCallback, check_callback_url
 from pipeline.errors import InvalidInput
-from pipeline.stl import read_stl
+from pipeline.ingest.stl import read_stl
 
 log = logging.getLogger(__name__)
 

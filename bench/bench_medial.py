@@ -138,7 +138,7 @@ def _threads() -> int:
 
 def torus_mesh(n_u: int, n_v: int, major: float = 30.0, minor: float = 6.0):  # noqa: ANN201
     """Grid-triangulated torus (n_u x n_v vertices) and its exact outward normals."""
-    from pipeline.mesh import Mesh
+    from pipeline.core.mesh import Mesh
 
     u, v = np.meshgrid(np.arange(n_u) * 2 * np.pi / n_u, np.arange(n_v) * 2 * np.pi / n_v,
                        indexing="ij")
@@ -190,11 +190,11 @@ def _child_whole(n: int) -> dict:
 
 
 def _child_corpus(stl: Path) -> dict:
-    from pipeline.ingest import ingest
+    from pipeline.ingest.stage import ingest
     from pipeline.medial.compute import medial_axis
+    from pipeline.medial.remesh import remesh_for_mat
     from pipeline.params import ReconstructParams
     from pipeline.prepare import prepare
-    from pipeline.remesh import remesh_for_mat
 
     _warm_up(whole=True)
     params = ReconstructParams()

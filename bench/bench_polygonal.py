@@ -52,13 +52,13 @@ METHOD = (
 
 def run_case(path: Path) -> dict:
     """Stages of one case in this process; the JSON-ready row."""
-    from pipeline.gates import Judge
-    from pipeline.ingest import ingest
+    from pipeline.ingest.stage import ingest
     from pipeline.medial.stage import run_medial
     from pipeline.params import ReconstructParams, Strategy
-    from pipeline.polygonal import polygonal
     from pipeline.prepare import prepare
-    from pipeline.strategy import ReconstructInputs
+    from pipeline.reconstruct.contract import ReconstructInputs
+    from pipeline.reconstruct.gates import Judge
+    from pipeline.reconstruct.polygonal.build import polygonal
 
     params = ReconstructParams(strategy=Strategy.POLYGONAL)
     seconds: dict[str, float] = {}
@@ -76,11 +76,11 @@ def run_case(path: Path) -> dict:
                                medial=medial.axis, mat_surface=medial.surface)
     judge = Judge(prepared.reference, len(prepared.bodies))
     t0 = time.perf_counter()
-    judged, report = polygonal(inputs, judge, lambda step, fraction: None)
+    result = polygonal(inputs, judge, lambda step, fraction: None)
+    judged, report = result.judged, result.as_dict()
     seconds["polygonal"] = time.perf_counter() - t0
     last = report["attempts"][-1]
-    volume = next((g["value"] for g in judged.gates if g["name"] == "volume_deviation_pct"),
-                  None)
+    volume = next((g.value for g in judged.gates if g.name == "volume_deviation_pct"), None)
     return {
         "case": path.stem, "triangles": ingested.mesh.n_faces,
         "seconds": seconds, "steps": last.get("seconds_by_step", {}),

@@ -40,7 +40,7 @@ BEGIN, END = "<!-- bench:variants -->", "<!-- /bench:variants -->"
 
 def run_case(stl: Path, strategy: str, scale: float, companions: bool) -> dict:
     """First job and its variant in this process; the JSON-ready row."""
-    from pipeline.analysis_store import analysis_from_bytes
+    from pipeline.analysis import analysis_from_bytes
     from pipeline.params import ReconstructParams, Strategy
     from pipeline.run import JobInputs, run_pipeline, run_variant
 

@@ -147,7 +147,7 @@ def _variant(source: Path, changes: dict[str, Any], out: Path, *, quiet: bool,
     job_params = _validated(merged)
 
     def run() -> Any:
-        from pipeline.analysis_store import analysis_from_bytes
+        from pipeline.analysis import analysis_from_bytes
 
         analysis = analysis_from_bytes(stored.analysis_bytes)
         return _run_with_progress(stored.job_inputs(), job_params.pipeline_kwargs(),
@@ -163,7 +163,7 @@ def medial(args: argparse.Namespace) -> int:
     """``to2cad medial``: writes OUT/skeleton.ply and OUT/medial.json."""
     import json
 
-    from pipeline.medial.run_medial_only import medial_only
+    from pipeline.run import medial_only
 
     job_params = _validated({"units": args.units, "mat_method": args.mat_method})
     data = _reading(args.input.read_bytes)
@@ -314,7 +314,7 @@ def _fill_numba_cache() -> None:
     """
     from cli.supervisor import terminate_with_parent
 
-    code = ("from pipeline.medial.warmup import compile_kernels; "
+    code = ("from pipeline.run import compile_kernels; "
             "print(f'{compile_kernels():.1f}')")
     # SIGTERM with the worker: killed while compiling, it would leave the compiler running
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

@@ -2,7 +2,7 @@
 variant DIR`` (or ``reconstruct … --reuse DIR``) re-runs reconstruct → export → verify.
 
 Layout of ``DIR/state/`` (written by ``reconstruct --out DIR``): ``analysis.npz``
-(``pipeline.analysis_store``), ``params.json`` (the job's parameters, the model's
+(``pipeline.analysis``), ``params.json`` (the job's parameters, the model's
 file name and SHA-256) and ``load_case.json`` when one was given. A service job
 folder (``<TO2CAD_DATA_DIR>/jobs/<id>/``, with ``state/analysis.npz`` and
 ``inputs/``) works too; its parameters live in the ledger, so the defaults apply

@@ -23,7 +23,7 @@ from typing import Literal
 
 Area = Literal["inputs", "artifacts", "state"]
 AREAS: tuple[Area, ...] = ("inputs", "artifacts", "state")
-#: the pipeline's analysis (``pipeline.analysis_store``) in a job's ``state`` area
+#: the pipeline's analysis (``pipeline.analysis``) in a job's ``state`` area
 ANALYSIS_STATE = "analysis.npz"
 
 _SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")

@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass
 from enum import StrEnum
 from typing import Any
 
-from .errors import InvalidInput
+from pipeline.errors import InvalidInput
 
 __all__ = ["Strategy", "Units", "MatMethod", "ReconstructParams", "UNIT_TO_MM"]
 
@@ -49,8 +49,9 @@ class ReconstructParams:
     strategy : Strategy
     units : Units
         Unit of the input coordinates (converted to mm at ingest).
-    thickness_scale : float
-        Scale of local member thickness (only 1.0 is implemented in this release).
+    thickness_scale : float in [0.1, 10]
+        Scale of the local member thickness: the medial radii are multiplied by it and
+        the part rebuilt from them (pipeline.reconstruct.thicken); 1.0 keeps the input.
     target_faces : int
         Triangle count the faceted strategy decimates to (>= 4).
     min_island_volume_fraction : float in [0, 1)

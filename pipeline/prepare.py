@@ -19,17 +19,23 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
+from pipeline.core.mesh import Mesh
+from pipeline.core.meshops import (
+    check_closed_mesh,
+    decimate,
+    orient_outward,
+    repair,
+    surface_deviation,
+)
+from pipeline.core.topology import Body, edge_stats, split_bodies
+from pipeline.errors import ReconstructionFailed
+from pipeline.tolerances import (
+    MAX_FIT_FACES,
+    MAX_UNDECIMATED_FACES,
+    PREPARE_VOLUME_WARN_FRACTION,
+)
 
-from .errors import ReconstructionFailed
-from .ideal.constants import MAX_FIT_FACES
-from .ingest import compact
-from .mesh import Mesh, signed_volume
-from .tolerances import MAX_HOLE_EDGES, MAX_UNDECIMATED_FACES, PREPARE_VOLUME_WARN_FRACTION
-from .topology import Body, edge_stats, split_bodies
-
-__all__ = ["PrepareResult", "prepare", "repair", "decimate", "orient_outward",
-           "self_intersecting_faces"]
+__all__ = ["PrepareResult", "prepare"]
 
 #: Decimation targets tried in turn, as multiples of the requested target.
 _TARGET_MULTIPLIERS = (1.0, 1.5, 2.5, 4.0)
@@ -45,7 +51,7 @@ class PrepareResult:
         it was closed, else the repaired input (a volume and a two-sided distance
         are not defined for an open surface).
     fit_surface : the repaired input decimated to ``fit_faces`` (the surface
-        :func:`pipeline.ideal.detect_ideal_geometry` fits primitives on), None when
+        :func:`pipeline.decompose.ideal.detect_ideal_geometry` fits primitives on), None when
         the input had no more faces than that.
     """
 
@@ -164,102 +170,8 @@ def _decimate_checked(
     return None, attempts
 
 
-def repair(mesh: Mesh) -> Mesh:
-    """pymeshlab clean-up: duplicates, null faces, non-manifold parts, small holes, winding."""
-    ms = _meshset(mesh)
-    ms.meshing_remove_duplicate_vertices()
-    ms.meshing_remove_duplicate_faces()
-    ms.meshing_remove_null_faces()
-    ms.meshing_repair_non_manifold_edges(method="Remove Faces")
-    ms.meshing_repair_non_manifold_vertices()
-    ms.meshing_close_holes(maxholesize=MAX_HOLE_EDGES, selfintersection=False)
-    ms.meshing_re_orient_faces_coherently()
-    ms.meshing_remove_unreferenced_vertices()
-    return _from_meshset(ms)
-
-
-def decimate(mesh: Mesh, target_faces: int) -> Mesh:
-    """Quadric edge collapse to ``target_faces``, topology and normals preserved."""
-    ms = _meshset(mesh)
-    ms.meshing_decimation_quadric_edge_collapse(
-        targetfacenum=int(target_faces),
-        qualitythr=0.3,
-        preserveboundary=True,
-        preservenormal=True,
-        preservetopology=True,
-        optimalplacement=True,
-        planarquadric=True,
-        autoclean=True,
-    )
-    ms.meshing_remove_unreferenced_vertices()
-    return _from_meshset(ms)
-
-
-def check_closed_mesh(mesh: Mesh) -> str | None:
-    """None if the mesh is closed, consistently wound and free of self-intersections."""
-    stats = edge_stats(mesh.faces)
-    if not stats.is_closed_oriented:
-        return (f"{stats.n_boundary} open / {stats.n_nonmanifold} non-manifold / "
-                f"{stats.n_misoriented} misoriented edges")
-    n_self = self_intersecting_faces(mesh)
-    if n_self:
-        return f"{n_self} self-intersecting faces"
-    return None
-
-
-def self_intersecting_faces(mesh: Mesh) -> int:
-    """How many faces of ``mesh`` intersect another (pymeshlab; faces sharing a vertex
-    or an edge do not count)."""
-    ms = _meshset(mesh)
-    ms.compute_selection_by_self_intersections_per_face()
-    return int(ms.current_mesh().selected_face_number())
-
-
-def orient_outward(mesh: Mesh) -> Mesh:
-    """Flip shells so that outer shells have positive and cavities negative volume.
-
-    The roles come from nesting (see :func:`pipeline.topology.split_bodies`), so
-    this works whatever the input winding was, as long as each shell is
-    consistently wound.
-    """
-    faces = mesh.faces.copy()
-    tris = mesh.triangles
-    for body in split_bodies(mesh):
-        for shell, sign in [(body.outer, 1.0), *[(c, -1.0) for c in body.cavities]]:
-            if sign * signed_volume(tris[shell]) < 0:
-                faces[shell] = faces[shell][:, ::-1]
-    return Mesh(mesh.vertices, faces)
-
-
-def surface_deviation(reference: Mesh, candidate: Mesh) -> dict[str, float]:
-    """Hausdorff-style one-sided deviation of ``reference`` vertices from ``candidate`` (mm)."""
-    import pymeshlab
-
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(np.array(reference.vertices), np.array(reference.faces)))
-    ms.add_mesh(pymeshlab.Mesh(np.array(candidate.vertices), np.array(candidate.faces)))
-    res = ms.get_hausdorff_distance(sampledmesh=0, targetmesh=1, samplevert=True)
-    return {"mean_mm": float(res["mean"]), "max_mm": float(res["max"]),
-            "rms_mm": float(res["RMS"])}
-
-
 def _abs_body_volume(mesh: Mesh) -> float:
     return float(sum(b.volume_mm3 for b in split_bodies(mesh)))
-
-
-def _meshset(mesh: Mesh):  # noqa: ANN202 - pymeshlab imported lazily
-    import pymeshlab
-
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(np.array(mesh.vertices), np.array(mesh.faces, dtype=np.int32)))
-    return ms
-
-
-def _from_meshset(ms) -> Mesh:  # noqa: ANN001
-    m = ms.current_mesh()
-    vertices = np.asarray(m.vertex_matrix(), dtype=np.float64)
-    faces = np.asarray(m.face_matrix(), dtype=np.int64)
-    return compact(vertices, faces)
 
 
 def _step(on_step: Callable[[str, float], None] | None, name: str, fraction: float) -> None:

@@ -1,44 +1,58 @@
-"""The pipeline entry point: bytes + params in, artifacts + report out.
+"""The pipeline's entry points: bytes + params in, artifacts + report out.
 
-``run_pipeline`` is what the worker task and the CLI call. It is pure: no files
-outside private temp dirs, no DB, no network; it never mutates its inputs.
+- :func:`run_pipeline` — every stage, what the worker task and the CLI call;
+- :func:`run_variant` — reconstruct → export → verify from a stored :class:`Analysis`;
+- :func:`medial_only` — ingest → prepare → medial (``to2cad medial``);
+- :func:`compile_kernels` — compiles every stage's numba kernels once (worker start-up,
+  the image build).
+
+They are pure: no files outside private temp dirs, no DB, no network; they never mutate
+their inputs.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 
-from .analysis_store import analysis_to_bytes
-from .decompose import decompose
-from .errors import ExportFailed, PipelineError, ReconstructionFailed
-from .export import export
-from .fea_check import fea_sizing, verify_extras
-from .glb_check import preview_ghost
-from .ideal import IdealGeometry, detect_ideal_geometry, grown_with_walls, hole_cuts, on_primitives
-from .ingest import IngestResult, ingest
-from .loadcase import LoadCase, parse_load_case
-from .medial.axis import MedialAxis, axis_to_npz, skeleton_ply
-from .medial.stage import MEDIAL_NPZ, SKELETON_PLY, MedialStage, run_medial
-from .mesh import Mesh
-from .params import ReconstructParams
-from .polygonal.quadmesh import QuadLayout
-from .prepare import PrepareResult, prepare
-from .progress import ProgressAbort, guard, reraise_if_host
-from .reconstruct import reconstruct
-from .report_html import render_report_html
-from .strategy import ReconstructInputs
-from .thicken import scaled_shape
-from .verify import build_report, report_json
+from pipeline.analysis import Analysis, analysis_to_bytes
+from pipeline.core.mesh import Mesh
+from pipeline.decompose.ideal import (
+    IdealGeometry,
+    grown_with_walls,
+    hole_cuts,
+    on_primitives,
+)
+from pipeline.decompose.sheets import decompose
+from pipeline.decompose.stage import run_decompose
+from pipeline.errors import ExportFailed, PipelineError, ReconstructionFailed
+from pipeline.export.fea.sizing import fea_sizing
+from pipeline.export.preview import preview_ghost
+from pipeline.export.stage import export
+from pipeline.ingest.loadcase import LoadCase, parse_load_case
+from pipeline.ingest.stage import ingest
+from pipeline.medial.axis import MedialAxis, axis_to_npz, skeleton_ply
+from pipeline.medial.stage import MEDIAL_NPZ, SKELETON_PLY, run_medial
+from pipeline.params import ReconstructParams
+from pipeline.prepare import PrepareResult, prepare
+from pipeline.progress import ProgressAbort, guard, reraise_if_host
+from pipeline.reconstruct.contract import ReconstructInputs
+from pipeline.reconstruct.polygonal.quadmesh import QuadLayout
+from pipeline.reconstruct.stage import reconstruct
+from pipeline.reconstruct.thicken import scaled_shape
+from pipeline.verify.extras import verify_extras
+from pipeline.verify.report import build_report, report_json
+from pipeline.verify.report_html import render_report_html
 
-__all__ = ["STAGES", "VARIANT_STAGES", "JobInputs", "PipelineOutput", "Analysis",
-           "run_pipeline", "run_variant", "ARTIFACT_NAMES"]
+__all__ = ["STAGES", "VARIANT_STAGES", "JobInputs", "PipelineOutput", "MedialOnly",
+           "run_pipeline", "run_variant", "medial_only", "compile_kernels", "ARTIFACT_NAMES"]
 
 STAGES = ("ingest", "prepare", "medial", "decompose", "reconstruct", "export", "verify")
 #: the stages a variant job re-runs from a stored Analysis
@@ -71,7 +85,7 @@ class JobInputs:
 class PipelineOutput:
     """Artifacts by file name (see ``ARTIFACT_NAMES``) and the report (= report.json).
 
-    state : the run's :class:`Analysis` as bytes (``pipeline.analysis_store``), kept by
+    state : the run's :class:`Analysis` as bytes (``pipeline.analysis``), kept by
         the caller so a variant can start from it; not a user artifact (None from
         :func:`run_variant`, whose analysis is its parent's).
     """
@@ -79,25 +93,6 @@ class PipelineOutput:
     artifacts: Mapping[str, bytes]
     report: Mapping[str, Any]
     state: bytes | None = None
-
-
-@dataclass(frozen=True)
-class Analysis:
-    """What the stages before ``reconstruct`` produced, for one input.
-
-    A variant job (new strategy, thickness scale, sizes) starts from a stored
-    ``Analysis`` and re-runs only reconstruct → export → verify; when the job was built
-    by the polygonal strategy, the variant starts from its quad layout too.
-    """
-
-    ingested: IngestResult
-    prepared: PrepareResult
-    medial: MedialStage
-    ideal: IdealGeometry
-    decomposition: Any = None
-    stages: Mapping[str, Any] = field(default_factory=dict)  # timings of the stages above
-    #: the quads of the job's polygonal solid (on ``medial.surface``), for its variants
-    quad_layout: QuadLayout | None = None
 
 
 def run_pipeline(
@@ -173,12 +168,11 @@ def _analyse(inputs: JobInputs, params: ReconstructParams, tracker: _Tracker) ->
         medial = run_medial(prepared.reference, params.mat_method,
                             on_step=tracker.sub("medial"))
     with tracker.stage("decompose", ReconstructionFailed):
-        ideal = detect_ideal_geometry(prepared.reference, design_space=design_space,
-                                      non_design=non_design, fit_surface=prepared.fit_surface,
-                                      on_step=tracker.sub("decompose"))
-        tracker.sub("decompose")("sheets and struts", 0.9)
-        decomposition = decompose(medial.axis)
-    return Analysis(ingested, prepared, medial, ideal, decomposition, dict(tracker.stages))
+        parts = run_decompose(prepared.reference, medial.axis, design_space=design_space,
+                              non_design=non_design, fit_surface=prepared.fit_surface,
+                              on_step=tracker.sub("decompose"))
+    return Analysis(ingested, prepared, medial, parts.ideal, parts.decomposition,
+                    dict(tracker.stages))
 
 
 def _decomposition_report(analysis: Analysis) -> dict[str, Any]:
@@ -202,7 +196,7 @@ class _Shape:
     (radii × s) and the MAT surface it indexes; artifacts : skeleton.ply / medial.npz of
     ``axis``; ideal : the ideal geometry to apply (holes grown with the walls when the
     shape was rebuilt from the balls,
-    :func:`pipeline.ideal.grown_with_walls`); decomposition : sheets and struts of
+    :func:`pipeline.decompose.ideal.grown_with_walls`); decomposition : sheets and struts of
     ``axis``; report : report.json's
     ``thickness_scale`` section (None when s = 1); quad_layout : the analysis's quad
     layout moved onto this shape (None without one).
@@ -286,13 +280,13 @@ def _build(analysis: Analysis, params: ReconstructParams, load_case: LoadCase | 
                           fea_order=params.fea_order,
                           fea_element_size_mm=sizing["sizing"]["element_size_mm"],
                           skeleton=shape.axis, fallback_surface=prepared.mesh,
-                          on_step=tracker.sub("export"))
+                          load_case=load_case, on_step=tracker.sub("export"))
     with tracker.stage("verify", ExportFailed):
         # The verify stage's own time is measured up to here; report.json carries it.
         tracker.stages["verify"] = {"seconds": 0.0}
         t0 = time.perf_counter()
-        extras = verify_extras(ingested.mesh, exported.fea, exported.artifacts["preview.glb"],
-                               load_case, sizing, on_step=tracker.sub("verify"))
+        extras = verify_extras(ingested.mesh, exported, load_case, sizing,
+                               on_step=tracker.sub("verify"))
         extra = {**extras.report, "ideal_geometry": analysis.ideal.report,
                  "decomposition": _decomposition_report(analysis)}
         if shape.report is not None:
@@ -308,7 +302,6 @@ def _build(analysis: Analysis, params: ReconstructParams, load_case: LoadCase | 
                                   energy_skin=extras.energy_skin,
                                   skeleton=(shape.axis.centers, shape.axis.radii))
         artifacts = {"model.step": recon.step, **exported.artifacts, **shape.artifacts,
-                     **extras.artifacts,
                      "report.json": report_json(report), "report.html": page}
     tracker.progress("done", 1.0)
     return (PipelineOutput(artifacts=MappingProxyType(artifacts), report=MappingProxyType(report)),
@@ -374,3 +367,81 @@ def _step_seconds(steps: list[tuple[str, float]], end: float) -> dict[str, float
     for (name, start), (_, stop) in zip(steps, [*steps[1:], ("", end)], strict=True):
         out[name] = out.get(name, 0.0) + stop - start
     return out
+
+
+# -- ingest → prepare → medial only, and the kernels' warm-up ------------------------
+
+@dataclass(frozen=True)
+class MedialOnly:
+    """skeleton_ply : the PLY bytes; summary : medial.json (n_points, seconds_mat,
+    per-stage seconds, the medial report)."""
+
+    skeleton_ply: bytes
+    summary: dict[str, Any]
+
+
+def medial_only(data: bytes, filename: str, params_kwargs: dict[str, Any]) -> MedialOnly:
+    """Run the first stages and the MAT on STL ``data``; pipeline errors propagate."""
+    params = ReconstructParams(**params_kwargs)
+    seconds: dict[str, float] = {}
+    t0 = time.perf_counter()
+    try:
+        ingested = ingest(data, filename, params)
+        seconds["ingest"] = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        prepared = prepare(ingested.mesh, params.target_faces)
+        seconds["prepare"] = time.perf_counter() - t1
+        t2 = time.perf_counter()
+        stage = run_medial(prepared.reference, params.mat_method)
+        seconds["medial"] = time.perf_counter() - t2
+    except PipelineError:
+        raise
+    except Exception as exc:
+        reraise_if_host(exc)
+        raise ReconstructionFailed(f"The medial computation failed unexpectedly: "
+                                   f"{type(exc).__name__}: {str(exc)[:300]}") from exc
+    report = stage.report
+    summary = {
+        "input": filename,
+        "mat_method": params.mat_method.value,
+        "n_points": report["n_points"],
+        "seconds_mat": report["seconds_mat"],
+        "stages": {name: {"seconds": s} for name, s in seconds.items()},
+        "medial": {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                   for k, v in report.items()},
+    }
+    return MedialOnly(skeleton_ply=stage.artifacts[SKELETON_PLY], summary=summary)
+
+
+#: The first call of a ``cache=True`` numba function in a fresh checkout compiles for
+#: 20-30 s. ``to2cad worker`` runs :func:`compile_kernels` in a short-lived child process
+#: before it takes jobs, so that time is never charged to a job's time limit (never in
+#: the Celery parent: GNU OpenMP does not survive a fork).
+def compile_kernels() -> float:
+    """Run the shrinking-ball MAT, the ideal-geometry region growing, the union-of-balls
+    splat, the voxel rebuild of a tessellation and the point–triangle distance once on a
+    small sphere; returns the seconds it took."""
+    import trimesh
+
+    started = time.perf_counter()
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=10.0)
+    vertices = np.asarray(sphere.vertices, dtype=np.float64)
+    mesh = Mesh(vertices=vertices, faces=np.asarray(sphere.faces, dtype=np.int64))
+    normals = vertices / np.linalg.norm(vertices, axis=1, keepdims=True)
+    from pipeline.decompose.ideal.fit import SurfaceData
+    from pipeline.medial.compute import medial_axis
+
+    medial_axis(mesh, normals)
+
+    SurfaceData(mesh).region(np.ones(mesh.n_faces, dtype=bool), 0)
+    from pipeline.core.voxel import HoleCut, ball_union_surface
+
+    ball_union_surface(np.zeros((1, 3)), np.array([10.0]),
+                       holes=(HoleCut(np.zeros(3), np.array([0.0, 0.0, 1.0]), 3.0, (-5.0, 5.0)),))
+    from pipeline.export.fea.resurface import resurfaced
+
+    resurfaced(mesh, edge_mm=4.0)
+    from pipeline.core.distance import nearest_on_mesh
+
+    nearest_on_mesh(vertices[:8] * 1.1, mesh)
+    return time.perf_counter() - started

@@ -70,14 +70,14 @@ FEA_NETGEN_BELOW_SICN: float = 0.1
 #: walls are at least two elements thick, so the far wall is never in reach.
 FEA_NAME_TRANSFER_SIZE_FRACTION: float = 0.5
 FEA_NAME_TRANSFER_MAX_ANGLE_DEG: float = 30.0
-#: Wall-clock limit (s) of one gmsh child process (pipeline/gmsh_child.py) making
+#: Wall-clock limit (s) of one gmsh child process (pipeline/kernels/gmsh_child.py) making
 #: the FEA tet mesh of a STEP or of a surface, start-up and file writing included.
 #: Normal corpus FEA meshes (<= FEA_MAX_TETS) take 3-30 s on the 2-core box (export
 #: stages in docs/benchmarks.md: 4.6-32.6 s with the GLB); 300 s is ~10x the slowest,
 #: and the three gmsh tries of export() (STEP, tessellation, prepared mesh) stay
 #: within half the worker's 1800 s soft time limit.
 GMSH_TET_TIMEOUT_S: float = 300.0
-#: ... of the 2D surface-mesh gate of every candidate STEP (pipeline/gates.py; at the
+#: ... of the 2D surface-mesh gate of every candidate STEP (pipeline/reconstruct/gates.py; at the
 #: default size, normally under 5 s).
 GMSH_SURFACE_TIMEOUT_S: float = 120.0
 #: gmsh's ``Mesh.MaxRetries`` (default 10): how often a surface whose boundary
@@ -174,7 +174,7 @@ CLASSIFY_LINK_EDGE_FRACTION: float = 2.5
 #: this (contacts all around the ball, a ring) marks a curve (tube) point.
 CLASSIFY_RING_MEAN_LENGTH: float = 0.35
 
-# --- MAT input (pipeline/remesh.py) ---------------------------------------------------
+# --- MAT input (pipeline/medial/remesh.py) ---------------------------------------------------
 #: Remeshing: at least this many target edges fit along the bbox diagonal.
 MAT_MAX_EDGES_PER_DIAG: float = 100.0
 #: Remeshing: vertex budget of the MAT input (sets a lower bound on the edge).
@@ -189,3 +189,10 @@ TAUBIN_MIN_STEPS: int = 2
 TAUBIN_MAX_STEPS: int = 30
 #: preview.glb: at most this many medial faces in the ``skeleton`` node.
 SKELETON_GLB_MAX_FACES: int = 20_000
+
+#: Surfaces with more faces get a decimated copy of this many faces for the ideal-geometry
+#: fits (prepare makes it: PrepareResult.fit_surface).
+MAX_FIT_FACES: int = 40_000
+#: Vertices of the MAT surface closer than this (mm, per coordinate) are copies of one point
+#: (the surface is split at sharp edges); polygonal merges them before quad meshing.
+SPLIT_COPY_TOLERANCE_MM: float = 1e-9

@@ -67,10 +67,10 @@ from jobs.settings import get_settings
 from jobs.states import IllegalTransition, JobStatus
 from jobs.storage import ANALYSIS_STATE
 from jobs.tasks import RECONSTRUCT_TASK
-from pipeline.analysis_store import analysis_from_bytes
+from pipeline.analysis import Analysis, analysis_from_bytes
 from pipeline.errors import InvalidInput, PipelineError
 from pipeline.params import ReconstructParams
-from pipeline.run import Analysis, JobInputs, run_pipeline, run_variant
+from pipeline.run import JobInputs, run_pipeline, run_variant
 from worker.celery_app import app
 
 log = logging.getLogger(__name__)
@@ -345,7 +345,7 @@ def load_parent_analysis(rt: Runtime, job: JobView) -> Analysis:
             f"The stored analysis of job {source} is gone (the job was deleted, or ran "
             "before variants existed); submit the model again as a new job.") from None
     try:
-        return analysis_from_bytes(data)  # type: ignore[no-any-return]
+        return analysis_from_bytes(data)
     except InvalidInput as exc:
         raise ParentStateMissing(f"The stored analysis of job {source} cannot be read "
                                  f"({exc.message}); submit the model again.") from exc

@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from ..errors import InvalidInput
+from pipeline.errors import InvalidInput
 
 __all__ = ["MedialAxis", "axis_to_npz", "axis_from_npz", "skeleton_ply", "read_skeleton_ply",
            "thickness_histogram"]

@@ -17,8 +17,8 @@ from enum import IntEnum
 import numba as nb
 import numpy as np
 
-from ..tolerances import CLASSIFY_RING_MEAN_LENGTH
-from .kdtree import build_tree, gather_within
+from pipeline.medial.kdtree import build_tree, gather_within
+from pipeline.tolerances import CLASSIFY_RING_MEAN_LENGTH
 
 __all__ = ["Label", "classify"]
 

@@ -14,11 +14,18 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InvalidInput
-from ..mesh import Mesh
-from ..params import MatMethod
-from ..progress import ProgressFn, guard
-from ..tolerances import (
+from pipeline.core.mesh import Mesh
+from pipeline.errors import InvalidInput
+from pipeline.medial.axis import MedialAxis, thickness_histogram
+from pipeline.medial.classify import Label, classify
+from pipeline.medial.kdtree import build_tree
+from pipeline.medial.medial_mesh import medial_faces, merge_close, smooth
+from pipeline.medial.regularise import regularise
+from pipeline.medial.shrinking_ball import BallResult, check_oriented_points, shrinking_ball
+from pipeline.medial.voronoi_poles import voronoi_poles
+from pipeline.params import MatMethod
+from pipeline.progress import ProgressFn, guard
+from pipeline.tolerances import (
     CLASSIFY_CONTACT_EDGE_FRACTION,
     CLASSIFY_LINK_EDGE_FRACTION,
     MAT_IMPORTANCE_CAP_EDGE_FRACTION,
@@ -28,13 +35,6 @@ from ..tolerances import (
     MEDIAL_SMOOTH_ITERATIONS,
     MIN_VOLUME_MM3,
 )
-from .axis import MedialAxis, thickness_histogram
-from .classify import Label, classify
-from .kdtree import build_tree
-from .medial_mesh import medial_faces, merge_close, smooth
-from .regularise import regularise
-from .shrinking_ball import BallResult, check_oriented_points, shrinking_ball
-from .voronoi_poles import voronoi_poles
 
 __all__ = ["MatMethod", "MedialResult", "medial_axis", "compute_balls", "median_edge_mm"]
 

@@ -26,8 +26,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from .kdtree import box_dist2, build_tree, gather_within
-from .unique import unique_ints
+from pipeline.core.unique import unique_ints
+from pipeline.medial.kdtree import box_dist2, build_tree, gather_within
 
 __all__ = ["unimportant_balls", "surface_graph"]
 

@@ -19,8 +19,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from ..tolerances import MEDIAL_MAX_EDGE_FACTOR, MEDIAL_MIN_FACE_AREA_FRACTION
-from .unique import unique_int_rows
+from pipeline.core.unique import unique_int_rows
+from pipeline.tolerances import MEDIAL_MAX_EDGE_FACTOR, MEDIAL_MIN_FACE_AREA_FRACTION
 
 __all__ = ["medial_faces", "merge_close", "smooth"]
 

@@ -27,9 +27,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..tolerances import MAT_IMPORTANCE_MIN_RATIO, MAT_MIN_SEPARATION_DEG
-from .importance import unimportant_balls
-from .shrinking_ball import BallResult
+from pipeline.medial.importance import unimportant_balls
+from pipeline.medial.shrinking_ball import BallResult
+from pipeline.tolerances import MAT_IMPORTANCE_MIN_RATIO, MAT_MIN_SEPARATION_DEG
 
 __all__ = ["Regularised", "separation_angle_deg", "regularise"]
 

@@ -35,8 +35,9 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from ..errors import InvalidInput
-from ..tolerances import (
+from pipeline.errors import InvalidInput
+from pipeline.medial.kdtree import box_dist2, build_tree, disk_dist2
+from pipeline.tolerances import (
     MAT_COINCIDENT_FRACTION,
     MAT_COLD_MAX_POINTS,
     MAT_CONVERGENCE_FRACTION,
@@ -45,7 +46,6 @@ from ..tolerances import (
     MAT_WARM_START_FACTOR,
     MAT_WARM_STRIDE,
 )
-from .kdtree import box_dist2, build_tree, disk_dist2
 
 __all__ = ["BallResult", "shrinking_ball", "check_oriented_points"]
 

@@ -12,12 +12,12 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..mesh import Mesh
-from ..params import MatMethod
-from ..progress import ProgressFn, guard
-from ..remesh import remesh_for_mat
-from .axis import MedialAxis, axis_to_npz, skeleton_ply
-from .compute import medial_axis
+from pipeline.core.mesh import Mesh
+from pipeline.medial.axis import MedialAxis, axis_to_npz, skeleton_ply
+from pipeline.medial.compute import medial_axis
+from pipeline.medial.remesh import remesh_for_mat
+from pipeline.params import MatMethod
+from pipeline.progress import ProgressFn, guard
 
 __all__ = ["MedialStage", "run_medial", "SKELETON_PLY", "MEDIAL_NPZ"]
 

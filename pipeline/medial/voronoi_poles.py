@@ -19,9 +19,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InvalidInput
-from ..tolerances import MAT_QHULL_JITTER_FRACTION
-from .shrinking_ball import BallResult, check_oriented_points
+from pipeline.errors import InvalidInput
+from pipeline.medial.shrinking_ball import BallResult, check_oriented_points
+from pipeline.tolerances import MAT_QHULL_JITTER_FRACTION
 
 __all__ = ["voronoi_poles"]
 

@@ -1,4 +1,4 @@
-"""Fuzzing ``pipeline.stl.read_stl`` (the parser at the API's door) with hypothesis.
+"""Fuzzing ``pipeline.ingest.stl.read_stl`` (the parser at the API's door) with hypothesis.
 
 10,000 generated inputs across four families: raw bytes, a valid binary STL
 with a lying count, flipped bytes, cuts or padding, the same mesh as ASCII
@@ -19,7 +19,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from pipeline.errors import InvalidInput
-from pipeline.stl import read_stl
+from pipeline.ingest.stl import read_stl
 from tests.integration.samples import binary_stl, box_triangles
 
 CODES = {"empty_file", "unsupported_format", "malformed_ascii_stl", "truncated_stl",

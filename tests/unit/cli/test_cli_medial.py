@@ -45,7 +45,7 @@ def test_medial_invalid_input_exits_2(tmp_path: Path, capsys: pytest.CaptureFixt
 
 def test_medial_other_failure_exits_1(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                       capsys: pytest.CaptureFixture) -> None:
-    import pipeline.medial.run_medial_only as module
+    import pipeline.run as module
     from pipeline.errors import ReconstructionFailed
 
     def boom(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202

@@ -12,9 +12,9 @@ def occ_step(build: Callable[[Any], None]) -> bytes:
     """STEP bytes of the solids ``build(gmsh.model.occ)`` creates."""
     import gmsh
 
-    from pipeline.fea import _GMSH_LOCK
+    from pipeline.kernels.gmsh import GMSH_LOCK
 
-    with _GMSH_LOCK, tempfile.TemporaryDirectory() as tmp:
+    with GMSH_LOCK, tempfile.TemporaryDirectory() as tmp:
         gmsh.initialize(readConfigFiles=False, interruptible=False)
         try:
             gmsh.option.setNumber("General.Terminal", 0)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.ingest import weld
-from pipeline.mesh import Mesh
+from pipeline.core.mesh import Mesh
+from pipeline.core.meshops import weld
 
 #: (x, y, radius) of the three drilled holes, mm; the plate is 60 x 40 x 5 mm.
 PLATE_HOLES = ((12.0, 10.0, 3.0), (45.0, 12.0, 4.0), (30.0, 28.0, 2.5))
@@ -19,7 +19,7 @@ def drilled_plate_mesh(deflection_mm: float = 0.02, radius_offset_mm: float = 0.
     from OCP.BRepPrimAPI import BRepPrimAPI_MakeBox, BRepPrimAPI_MakeCylinder
     from OCP.gp import gp_Ax2, gp_Dir, gp_Pnt
 
-    from pipeline.brep import tessellate
+    from pipeline.kernels.occ import tessellate
 
     shape = BRepPrimAPI_MakeBox(*PLATE_SIZE).Shape()
     for x, y, r in PLATE_HOLES:

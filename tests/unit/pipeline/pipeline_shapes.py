@@ -42,7 +42,7 @@ def plate_with_holes_triangles() -> tuple[np.ndarray, float]:
     from OCP.BRepPrimAPI import BRepPrimAPI_MakeBox, BRepPrimAPI_MakeCylinder
     from OCP.gp import gp_Ax2, gp_Dir, gp_Pnt
 
-    from pipeline.brep import tessellate
+    from pipeline.kernels.occ import tessellate
 
     shape = BRepPrimAPI_MakeBox(60.0, 40.0, 5.0).Shape()
     for x in (15.0, 45.0):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.mesh import Mesh
+from pipeline.core.mesh import Mesh
 
 PLATE_LX, PLATE_LY = 100.0, 60.0
 

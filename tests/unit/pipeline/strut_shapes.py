@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.mesh import Mesh
+from pipeline.core.mesh import Mesh
 
 ROD_LENGTH, ROD_R0, ROD_R1 = 40.0, 3.0, 2.0
 ROD_VOLUME = np.pi * ROD_LENGTH / 3 * (ROD_R0**2 + ROD_R0 * ROD_R1 + ROD_R1**2)

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipeline.mesh import Mesh
-from pipeline.prepare import check_closed_mesh, prepare
-from pipeline.topology import EdgeStats, edge_stats
+from pipeline.core.mesh import Mesh
+from pipeline.core.meshops import check_closed_mesh
+from pipeline.core.topology import EdgeStats, edge_stats
+from pipeline.prepare import prepare
 
 TETRA = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
 

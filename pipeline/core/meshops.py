@@ -1,0 +1,185 @@
+"""Mesh operations shared by every stage: welding, compaction, repair, decimation,
+closedness checks and outward orientation.
+
+Free functions over :class:`~pipeline.core.mesh.Mesh` or ``(vertices, faces)`` arrays;
+none modifies its input. Repair, decimation (quadric edge collapse, Garland & Heckbert
+1997), the self-intersection test and the Hausdorff deviation use pymeshlab, imported
+inside the functions so that importing this module stays cheap.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.core.mesh import Mesh, signed_volume
+from pipeline.core.topology import edge_stats, split_bodies
+from pipeline.tolerances import MAX_HOLE_EDGES, WELD_TOLERANCE_MM
+
+__all__ = ["weld", "merge_vertices", "compact", "repair", "decimate", "check_closed_mesh",
+           "self_intersecting_faces", "orient_outward", "surface_deviation"]
+
+
+def weld(triangles: np.ndarray, *, tolerance_mm: float = WELD_TOLERANCE_MM) -> Mesh:
+    """Indexed mesh of a triangle soup: corners in the same ``tolerance_mm`` cell merged.
+
+    Parameters
+    ----------
+    triangles : (m, 3, 3) float, mm
+    tolerance_mm : quantisation step; corners that round to the same multiple of it
+        become one vertex (0: only bit-for-bit equal corners).
+
+    Returns
+    -------
+    Mesh with m faces (none dropped, even if collapsed) and the first corner of each
+    cell as its vertex position; vertices in lexicographic order of their cells.
+    """
+    corners = np.asarray(triangles, dtype=np.float64).reshape(-1, 3)
+    faces = np.arange(len(corners), dtype=np.int64).reshape(-1, 3)
+    return merge_vertices(corners, faces, tolerance_mm=tolerance_mm)[0]
+
+
+def merge_vertices(vertices: np.ndarray, faces: np.ndarray, *, tolerance_mm: float,
+                   drop_collapsed: bool = False) -> tuple[Mesh, np.ndarray]:
+    """Merge the coincident vertices of an indexed mesh, keeping the index map.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float, mm
+    faces : (m, 3) int
+    tolerance_mm : vertices whose coordinates round to the same multiple of it merge
+        (0: only exactly equal vertices, e.g. the copies of a mesh split at sharp edges).
+    drop_collapsed : also drop the faces that merging leaves with a repeated vertex.
+
+    Returns
+    -------
+    mesh : the merged mesh; a group's position is that of its lowest-index vertex,
+        groups in lexicographic order of their (rounded) coordinates, vertices no kept
+        face uses left out.
+    old_to_new : (n,) int64, the merged index of every input vertex, -1 where no kept
+        face uses it.
+    """
+    points = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    if points.ndim != 2 or points.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3:
+        raise ValueError(f"need (n, 3) vertices and (m, 3) faces, got {points.shape} "
+                         f"and {faces.shape}")
+    if not tolerance_mm >= 0.0 or not np.isfinite(tolerance_mm):
+        raise ValueError(f"tolerance_mm must be finite and >= 0, got {tolerance_mm}")
+    key = points if tolerance_mm == 0.0 else np.round(points / tolerance_mm).astype(np.int64)
+    order = np.lexsort(key.T[::-1])  # stable: each group's first vertex leads it
+    sorted_key = key[order]
+    starts = np.empty(len(order), dtype=bool)
+    starts[:1] = True
+    starts[1:] = np.any(sorted_key[1:] != sorted_key[:-1], axis=1)
+    group = np.empty(len(order), dtype=np.int64)
+    group[order] = np.cumsum(starts) - 1
+    merged = group[faces]
+    if drop_collapsed:
+        merged = merged[(merged[:, 0] != merged[:, 1]) & (merged[:, 1] != merged[:, 2])
+                        & (merged[:, 0] != merged[:, 2])]
+    used = np.zeros(int(starts.sum()), dtype=bool)
+    used[merged.ravel()] = True
+    new_index = np.where(used, np.cumsum(used) - 1, -1)
+    mesh = Mesh(points[order[starts][used]], new_index[merged])
+    return mesh, new_index[group]
+
+
+def compact(vertices: np.ndarray, faces: np.ndarray) -> Mesh:
+    """Mesh with only the vertices ``faces`` references, re-indexed in order."""
+    used, inverse = np.unique(faces.ravel(), return_inverse=True)
+    return Mesh(vertices[used], inverse.reshape(-1, 3))
+
+
+def repair(mesh: Mesh) -> Mesh:
+    """pymeshlab clean-up: duplicates, null faces, non-manifold parts, small holes, winding."""
+    ms = _meshset(mesh)
+    ms.meshing_remove_duplicate_vertices()
+    ms.meshing_remove_duplicate_faces()
+    ms.meshing_remove_null_faces()
+    ms.meshing_repair_non_manifold_edges(method="Remove Faces")
+    ms.meshing_repair_non_manifold_vertices()
+    ms.meshing_close_holes(maxholesize=MAX_HOLE_EDGES, selfintersection=False)
+    ms.meshing_re_orient_faces_coherently()
+    ms.meshing_remove_unreferenced_vertices()
+    return _from_meshset(ms)
+
+
+def decimate(mesh: Mesh, target_faces: int) -> Mesh:
+    """Quadric edge collapse to ``target_faces``, topology and normals preserved."""
+    ms = _meshset(mesh)
+    ms.meshing_decimation_quadric_edge_collapse(
+        targetfacenum=int(target_faces),
+        qualitythr=0.3,
+        preserveboundary=True,
+        preservenormal=True,
+        preservetopology=True,
+        optimalplacement=True,
+        planarquadric=True,
+        autoclean=True,
+    )
+    ms.meshing_remove_unreferenced_vertices()
+    return _from_meshset(ms)
+
+
+def check_closed_mesh(mesh: Mesh) -> str | None:
+    """None if the mesh is closed, consistently wound and free of self-intersections,
+    else what is wrong with it (one line)."""
+    stats = edge_stats(mesh.faces)
+    if not stats.is_closed_oriented:
+        return (f"{stats.n_boundary} open / {stats.n_nonmanifold} non-manifold / "
+                f"{stats.n_misoriented} misoriented edges")
+    n_self = self_intersecting_faces(mesh)
+    if n_self:
+        return f"{n_self} self-intersecting faces"
+    return None
+
+
+def self_intersecting_faces(mesh: Mesh) -> int:
+    """How many faces of ``mesh`` intersect another (pymeshlab; faces sharing a vertex
+    or an edge do not count)."""
+    ms = _meshset(mesh)
+    ms.compute_selection_by_self_intersections_per_face()
+    return int(ms.current_mesh().selected_face_number())
+
+
+def orient_outward(mesh: Mesh) -> Mesh:
+    """Flip shells so that outer shells have positive and cavities negative volume.
+
+    The roles come from nesting (see :func:`pipeline.core.topology.split_bodies`), so
+    this works whatever the input winding was, as long as each shell is
+    consistently wound.
+    """
+    faces = mesh.faces.copy()
+    tris = mesh.triangles
+    for body in split_bodies(mesh):
+        for shell, sign in [(body.outer, 1.0), *[(c, -1.0) for c in body.cavities]]:
+            if sign * signed_volume(tris[shell]) < 0:
+                faces[shell] = faces[shell][:, ::-1]
+    return Mesh(mesh.vertices, faces)
+
+
+def surface_deviation(reference: Mesh, candidate: Mesh) -> dict[str, float]:
+    """Hausdorff-style one-sided deviation of ``reference`` vertices from ``candidate`` (mm)."""
+    import pymeshlab
+
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(np.array(reference.vertices), np.array(reference.faces)))
+    ms.add_mesh(pymeshlab.Mesh(np.array(candidate.vertices), np.array(candidate.faces)))
+    res = ms.get_hausdorff_distance(sampledmesh=0, targetmesh=1, samplevert=True)
+    return {"mean_mm": float(res["mean"]), "max_mm": float(res["max"]),
+            "rms_mm": float(res["RMS"])}
+
+
+def _meshset(mesh: Mesh):  # noqa: ANN202 - pymeshlab imported lazily
+    import pymeshlab
+
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(np.array(mesh.vertices), np.array(mesh.faces, dtype=np.int32)))
+    return ms
+
+
+def _from_meshset(ms) -> Mesh:  # noqa: ANN001
+    m = ms.current_mesh()
+    vertices = np.asarray(m.vertex_matrix(), dtype=np.float64)
+    faces = np.asarray(m.face_matrix(), dtype=np.int64)
+    return compact(vertices, faces)

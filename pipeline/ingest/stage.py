@@ -1,0 +1,195 @@
+"""Stage 1 — ingest: bytes → welded, validated mesh in mm, tiny islands dropped.
+
+Binary/ASCII STL go through :func:`pipeline.ingest.stl.read_stl` (numpy only); OBJ,
+PLY, OFF and 3MF are loaded with trimesh, chosen by the file name's extension.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from pipeline.core.mesh import Mesh, triangle_areas
+from pipeline.core.meshops import compact, weld
+from pipeline.core.topology import Body, edge_stats, split_bodies
+from pipeline.errors import InvalidInput
+from pipeline.ingest.stl import read_stl
+from pipeline.params import UNIT_TO_MM, ReconstructParams, Units
+from pipeline.progress import reraise_if_host
+from pipeline.tolerances import (
+    DEGENERATE_AREA_MM2,
+    MAX_TRIANGLES_DEFAULT,
+    MIN_VOLUME_MM3,
+)
+
+__all__ = ["IngestResult", "ingest", "load_triangles", "drop_bad_faces", "TRIMESH_FORMATS"]
+
+#: Extensions loaded via trimesh (everything else is treated as STL).
+TRIMESH_FORMATS = ("obj", "ply", "off", "3mf")
+
+
+@dataclass(frozen=True)
+class IngestResult:
+    """Output of :func:`ingest`.
+
+    mesh : the welded mesh in mm with the dropped islands removed.
+    raw_mesh : the welded mesh in mm before island removal (the "input" the
+        reconstruction is compared against is ``mesh``; ``raw_mesh`` is kept for
+        the report and the ghost preview).
+    bodies : bodies of ``mesh`` (outer shell + cavities), largest first.
+    report : JSON-ready stage report.
+    """
+
+    mesh: Mesh
+    raw_mesh: Mesh
+    bodies: tuple[Body, ...]
+    report: dict[str, Any] = field(default_factory=dict)
+
+
+def ingest(
+    data: bytes | memoryview,
+    filename: str,
+    params: ReconstructParams,
+    *,
+    max_triangles: int = MAX_TRIANGLES_DEFAULT,
+) -> IngestResult:
+    """Read, convert to mm, weld, clean, validate and de-island a mesh file.
+
+    Raises
+    ------
+    InvalidInput
+        Any ``read_stl`` code, ``unsupported_format`` for unreadable non-STL
+        files, ``degenerate_mesh`` when nothing with volume remains.
+    """
+    triangles = load_triangles(data, filename, max_triangles=max_triangles)
+    scale = UNIT_TO_MM[Units(params.units)]
+    if scale != 1.0:
+        triangles = triangles * scale
+    n_file = int(len(triangles))
+    welded = weld(triangles)
+    cleaned, n_degenerate, n_duplicate = drop_bad_faces(welded)
+    if cleaned.n_faces == 0:
+        raise InvalidInput("Every face of the mesh is degenerate.", code="degenerate_mesh")
+    bodies = split_bodies(cleaned)
+    total = float(sum(b.volume_mm3 for b in bodies))
+    if total <= MIN_VOLUME_MM3:
+        raise InvalidInput(
+            f"The mesh encloses no volume ({total:.3g} mm^3) after welding.",
+            code="degenerate_mesh",
+        )
+    threshold = params.min_island_volume_fraction * total
+    kept = [b for b in bodies if b.volume_mm3 >= threshold]
+    dropped = [b for b in bodies if b.volume_mm3 < threshold]
+    mesh = _subset(cleaned, kept)
+    warnings = []
+    if any(b.intersects_other for b in kept):
+        warnings.append("some shells of the mesh cross each other (self-intersecting input); "
+                        "they are kept as separate overlapping bodies")
+    if dropped:
+        warnings.append(
+            f"dropped {len(dropped)} island(s) below {params.min_island_volume_fraction:.3%} "
+            f"of the volume ({sum(b.volume_mm3 for b in dropped):.4g} mm^3 in all)"
+        )
+    edges = edge_stats(mesh.faces)
+    report = {
+        "format": _extension(filename) or "stl",
+        "units": Units(params.units).value,
+        "scale_to_mm": scale,
+        "n_triangles_file": n_file,
+        "n_vertices": mesh.n_vertices,
+        "n_faces": mesh.n_faces,
+        "n_degenerate_faces_dropped": n_degenerate,
+        "n_duplicate_faces_dropped": n_duplicate,
+        "n_bodies_input": len(bodies),
+        "n_bodies": len(kept),
+        "n_cavities": int(sum(len(b.cavities) for b in kept)),
+        "islands_dropped": {
+            "count": len(dropped),
+            "volume_mm3": float(sum(b.volume_mm3 for b in dropped)),
+            "volume_pct": float(100.0 * sum(b.volume_mm3 for b in dropped) / total),
+        },
+        "volume_mm3": float(sum(b.volume_mm3 for b in kept)),
+        "edges": {"n_boundary": edges.n_boundary, "n_nonmanifold": edges.n_nonmanifold,
+                  "n_misoriented": edges.n_misoriented, "watertight": edges.is_closed},
+        "bbox_mm": mesh.bbox.tolist(),
+        "warnings": warnings,
+    }
+    kept_bodies = tuple(split_bodies(mesh))
+    return IngestResult(mesh=mesh, raw_mesh=cleaned, bodies=kept_bodies, report=report)
+
+
+def load_triangles(
+    data: bytes | memoryview, filename: str, *, max_triangles: int = MAX_TRIANGLES_DEFAULT
+) -> np.ndarray:
+    """(m, 3, 3) float64 triangle corners (file units) from STL/OBJ/PLY/OFF/3MF bytes."""
+    ext = _extension(filename)
+    if ext not in TRIMESH_FORMATS:
+        return read_stl(data, max_triangles=max_triangles)
+    if len(data) == 0:
+        raise InvalidInput("The file is empty.", code="empty_file")
+    import trimesh
+
+    try:
+        loaded = trimesh.load(
+            io.BytesIO(bytes(data)), file_type=ext, process=False, force="mesh"
+        )
+        vertices = np.asarray(loaded.vertices, dtype=np.float64)  # type: ignore[attr-defined]
+        faces = np.asarray(loaded.faces, dtype=np.int64)  # type: ignore[attr-defined]
+    except Exception as exc:  # trimesh raises many types for bad files
+        reraise_if_host(exc)
+        raise InvalidInput(
+            f"Could not read the file as {ext.upper()}: {exc}", code="unsupported_format"
+        ) from None
+    if len(faces) > max_triangles:
+        raise InvalidInput(
+            f"The mesh has {len(faces)} triangles; the limit is {max_triangles}.",
+            code="too_many_triangles",
+        )
+    if len(faces) == 0:
+        raise InvalidInput("The mesh contains no triangles.", code="no_triangles")
+    # checked here, at the door: Mesh treats bad shapes and indices as programming errors
+    if (vertices.ndim != 2 or vertices.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3
+            or faces.min() < 0 or faces.max() >= len(vertices)):
+        raise InvalidInput(
+            f"The {ext.upper()} file's faces are not triangles over its vertices.",
+            code="unsupported_format",
+        )
+    if not np.isfinite(vertices).all():
+        raise InvalidInput(
+            "The mesh has NaN or infinite coordinates.", code="non_finite_coordinates"
+        )
+    return vertices[faces]
+
+
+def drop_bad_faces(mesh: Mesh) -> tuple[Mesh, int, int]:
+    """Remove degenerate faces (repeated index or area below tolerance) and duplicates.
+
+    Returns (cleaned mesh with unreferenced vertices removed, n_degenerate, n_duplicate).
+    Duplicates are faces over the same three vertices regardless of winding; the
+    first occurrence is kept.
+    """
+    f = mesh.faces
+    repeated = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
+    tiny = triangle_areas(mesh.triangles) <= DEGENERATE_AREA_MM2
+    good = ~(repeated | tiny)
+    n_degenerate = int((~good).sum())
+    f = f[good]
+    _, first = np.unique(np.sort(f, axis=1), axis=0, return_index=True)
+    n_duplicate = int(len(f) - len(first))
+    f = f[np.sort(first)]
+    return compact(mesh.vertices, f), n_degenerate, n_duplicate
+
+
+def _subset(mesh: Mesh, bodies: list[Body]) -> Mesh:
+    if not bodies:
+        return mesh
+    idx = np.concatenate([np.concatenate((b.outer, *b.cavities)) for b in bodies])
+    return compact(mesh.vertices, mesh.faces[np.sort(idx)])
+
+
+def _extension(filename: str) -> str:
+    return os.path.splitext(filename or "")[1].lower().lstrip(".")

@@ -1,0 +1,186 @@
+"""One thickened B-spline sheet: mid-surface fit, top/bottom at mid ± r·n, trimmed to the outline.
+
+Seed paper, strategy 1 (automated): the sheet's medial points give a height
+field w(u, v) over their principal plane and the ball radii a thickness field
+r(u, v); both are least-squares bicubic splines (``LSQBivariateSpline``, knots
+every ``KNOT_SPACING_FRACTION`` of the outline's size) — smooth by
+construction. Top and bottom are B-spline surfaces through mid ± r·n_mid on a
+grid (``GeomAPI_PointsToBSplineSurface``); with four ruled side faces between
+their boundary iso-curves they are sewn into a slab, which is then cut to the
+part's outline (the boundary of its upward-facing faces, projected and
+simplified) by a prism (``BRepAlgoAPI_Common``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.interpolate import LSQBivariateSpline
+
+from pipeline.core.mesh import Mesh
+from pipeline.core.topology import boundary_loops
+from pipeline.errors import ReconstructionFailed
+from pipeline.kernels.bspline import interpolated_surface, prism_of_rings, slab_between
+from pipeline.kernels.occ import boolean
+
+__all__ = ["Frame", "sheet_frame", "outline_loops", "thick_sheet"]
+
+#: Interior spline knots about every this fraction of the outline's larger side.
+KNOT_SPACING_FRACTION = 0.2
+#: Grid of the top/bottom B-spline interpolation (points per side, larger side).
+SURFACE_GRID = 24
+#: The slab extends this fraction of the outline size beyond it (trimmed by the prism).
+SLAB_MARGIN_FRACTION = 0.03
+#: Outline simplification (Douglas-Peucker) tolerance, fraction of the bbox diagonal.
+OUTLINE_TOLERANCE_FRACTION = 0.004
+#: Radius samples more than this fraction below the thickness fit are left out of it.
+RADIUS_LOW_OUTLIER = 0.05
+RADIUS_REFITS = 5
+#: Faces whose normal is within acos(this) of the sheet normal form the footprint.
+UP_FACING_COS = 0.3
+#: Footprint loops smaller than this fraction of the outer loop's area are dropped.
+MIN_LOOP_AREA_FRACTION = 1e-3
+#: Sewing tolerance of the slab faces (mm).
+SLAB_SEWING_MM = 1e-3
+
+
+@dataclass(frozen=True)
+class Frame:
+    origin: np.ndarray
+    e1: np.ndarray
+    e2: np.ndarray
+    n: np.ndarray
+
+    def uvw(self, p: np.ndarray) -> np.ndarray:
+        d = p - self.origin
+        return np.column_stack([d @ self.e1, d @ self.e2, d @ self.n])
+
+    def xyz(self, u: np.ndarray, v: np.ndarray, w: np.ndarray) -> np.ndarray:
+        return (self.origin + u[..., None] * self.e1 + v[..., None] * self.e2
+                + w[..., None] * self.n)
+
+
+def sheet_frame(centers: np.ndarray) -> Frame:
+    """Principal frame of the sheet's medial points (n: least-variance direction)."""
+    origin = centers.mean(axis=0)
+    _, _, vt = np.linalg.svd(centers - origin, full_matrices=False)
+    e1, e2 = vt[0], vt[1]
+    n = np.cross(e1, e2)
+    return Frame(origin, e1, e2, n / np.linalg.norm(n))
+
+
+def outline_loops(mesh: Mesh, frame: Frame, tol_mm: float) -> tuple[list[np.ndarray], float]:
+    """Closed (k, 2) uv loops of the part's footprint, outer first, and the ratio
+    (projected area of the up-facing faces) / (footprint area): ~1 for a thickened
+    height field, larger where the surface folds over itself."""
+    tri = mesh.triangles
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    unit = cross / np.maximum(np.linalg.norm(cross, axis=1), 1e-300)[:, None]
+    projected = 0.5 * float((cross @ frame.n).clip(min=0).sum())
+    # Near-vertical faces (sides, hole walls) are left out of the up-facing region: their
+    # slight tilts made tiny loops that the prism then cut as holes.
+    up = unit @ frame.n > UP_FACING_COS
+    loops, _ = boundary_loops(mesh.faces[up])
+    uv = frame.uvw(mesh.vertices)[:, :2]
+    rings = [_simplify(uv[lp], tol_mm) for lp in loops if len(lp) >= 3]
+    rings = [r for r in rings if len(r) >= 3]
+    if not rings:
+        raise ReconstructionFailed("The part has no footprint over its mid-plane.")
+    outer = max(abs(_signed_area(r)) for r in rings)
+    rings = [r for r in rings if abs(_signed_area(r)) >= MIN_LOOP_AREA_FRACTION * outer]
+    areas = [_signed_area(r) for r in rings]
+    order = np.argsort(-np.abs(areas))
+    rings = [rings[i] if areas[i] > 0 else rings[i][::-1] for i in order]
+    footprint = abs(areas[order[0]]) - sum(abs(areas[i]) for i in order[1:])
+    if footprint <= 1e-3 * abs(areas[order[0]]):
+        raise ReconstructionFailed("not sheet-like: the part has no footprint over the "
+                                   "sheet's plane (its outline loops cancel).")
+    return rings, projected / footprint
+
+
+def thick_sheet(centers: np.ndarray, radii: np.ndarray, frame: Frame,
+                outline: list[np.ndarray]) -> object:
+    """The solid: B-spline top/bottom at mid ± r·n over the outline (outer + holes)."""
+    uvw = frame.uvw(centers)
+    lo, hi = outline[0].min(axis=0), outline[0].max(axis=0)
+    size = float(max(hi - lo))
+    margin = SLAB_MARGIN_FRACTION * size
+    lo, hi = lo - margin, hi + margin
+    w_fit = _lsq_spline(uvw[:, 0], uvw[:, 1], uvw[:, 2], lo, hi, size)
+    r_fit = _lsq_spline(uvw[:, 0], uvw[:, 1], radii, lo, hi, size)
+    for _ in range(RADIUS_REFITS):
+        # Balls near the sheet's rim and at junction feet are smaller than the wall's
+        # half thickness: refit without the points well below the fit.
+        keep = radii >= (1.0 - RADIUS_LOW_OUTLIER) * r_fit.ev(uvw[:, 0], uvw[:, 1])
+        if keep.sum() < 16 or keep.all():
+            break
+        r_fit = _lsq_spline(uvw[keep, 0], uvw[keep, 1], radii[keep], lo, hi, size)
+    nu = max(6, int(SURFACE_GRID * (hi[0] - lo[0]) / size))
+    nv = max(6, int(SURFACE_GRID * (hi[1] - lo[1]) / size))
+    u, v = np.meshgrid(np.linspace(lo[0], hi[0], nu), np.linspace(lo[1], hi[1], nv),
+                       indexing="ij")
+    w = w_fit.ev(u, v)
+    r = np.maximum(r_fit.ev(u, v), 1e-3)
+    wu, wv = w_fit.ev(u, v, dx=1), w_fit.ev(u, v, dy=1)
+    normal = (frame.n - wu[..., None] * frame.e1 - wv[..., None] * frame.e2)
+    normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
+    mid = frame.xyz(u, v, w)
+    top = interpolated_surface(mid + r[..., None] * normal)
+    bottom = interpolated_surface(mid - r[..., None] * normal)
+    slab = slab_between(top, bottom, sewing_mm=SLAB_SEWING_MM)
+    depth = float(np.abs(w).max() + r.max()) * 2 + size
+    return _cut_to_outline(slab, frame, outline, depth)
+
+
+def _lsq_spline(x: np.ndarray, y: np.ndarray, z: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                size: float) -> LSQBivariateSpline:
+    spacing = KNOT_SPACING_FRACTION * size
+    tx = np.linspace(lo[0], hi[0], max(2, int((hi[0] - lo[0]) / spacing) + 1))[1:-1]
+    ty = np.linspace(lo[1], hi[1], max(2, int((hi[1] - lo[1]) / spacing) + 1))[1:-1]
+    try:
+        return LSQBivariateSpline(x, y, z, tx, ty, bbox=[lo[0], hi[0], lo[1], hi[1]],
+                                  kx=3, ky=3)
+    except ValueError as exc:
+        raise ReconstructionFailed(f"The sheet's spline fit failed: {exc}") from exc
+
+
+def _cut_to_outline(slab: Any, frame: Frame, outline: list[np.ndarray], depth: float) -> Any:
+    """``slab`` trimmed by the prism of the outline rings (outer first), ``depth`` mm deep
+    along the sheet normal and centred on the sheet's plane."""
+    base = -0.5 * depth
+    rings = [frame.xyz(ring[:, 0], ring[:, 1], np.full(len(ring), base)) for ring in outline]
+    prism = prism_of_rings(rings, frame.n * depth)
+    return boolean("common", slab, prism, what="the sheet and its outline prism")
+
+def _simplify(ring: np.ndarray, tol: float) -> np.ndarray:
+    """Douglas-Peucker on a closed ring (split at its two farthest-apart points)."""
+    if len(ring) < 4:
+        return ring
+    i = 0
+    j = int(np.argmax(np.linalg.norm(ring - ring[i], axis=1)))
+    a = _dp(ring[i:j + 1], tol)
+    b = _dp(np.r_[ring[j:], ring[:1]], tol)
+    return np.r_[a[:-1], b[:-1]]
+
+
+def _dp(pts: np.ndarray, tol: float) -> np.ndarray:
+    if len(pts) < 3:
+        return pts
+    a, b = pts[0], pts[-1]
+    ab = b - a
+    length = np.linalg.norm(ab)
+    if length < 1e-12:
+        d = np.linalg.norm(pts - a, axis=1)
+    else:
+        d = np.abs(ab[0] * (pts[:, 1] - a[1]) - ab[1] * (pts[:, 0] - a[0])) / length
+    k = int(np.argmax(d))
+    if d[k] <= tol:
+        return np.array([a, b])
+    return np.r_[_dp(pts[:k + 1], tol)[:-1], _dp(pts[k:], tol)]
+
+
+def _signed_area(ring: np.ndarray) -> float:
+    x, y = ring[:, 0], ring[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))

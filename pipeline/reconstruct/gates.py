@@ -1,0 +1,171 @@
+"""The quality gates of DESIGN §4, shared by every reconstruction strategy.
+
+A strategy builds an OCC shape and hands it to a :class:`Judge`. The judge
+applies the ideal geometry (exact holes and pads, see :mod:`pipeline.decompose.ideal`),
+writes the STEP, re-reads it and evaluates every gate on the *re-read* shape:
+
+- one valid (BRepCheck) closed solid per body, no free edges;
+- positive volume, |volume − reference volume| ≤ 3 %;
+- p95 two-sided distance ≤ 1 % of the reference's bbox diagonal;
+- gmsh can mesh every surface of the STEP (BRepCheck misses overlapping patches).
+
+The distance and gmsh gates are expensive; they are only evaluated once the
+solid gates hold (``full=False`` skips them on request).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from pipeline.core.distance import two_sided_distance
+from pipeline.core.mesh import Mesh
+from pipeline.decompose.ideal import IdealGeometry, apply_ideal
+from pipeline.kernels.gmsh import surface_mesh_ok
+from pipeline.kernels.occ import ShapeCheck, check_shape, read_step, tessellate, write_step
+from pipeline.tolerances import (
+    FEA_ELEMENT_SIZE_FRACTION,
+    GATE_MAX_P95_PCT_DIAG,
+    GATE_MAX_VOLUME_DEVIATION_PCT,
+    TESSELLATION_DEFLECTION_FRACTION,
+)
+
+__all__ = ["Gate", "Judge", "Judged", "gate", "solid_ok"]
+
+_EXPENSIVE = ("p95_pct_diag", "gmsh_surface_mesh")
+
+
+@dataclass(frozen=True)
+class Gate:
+    """One quality gate's verdict: ``value`` measured against ``limit``."""
+
+    name: str
+    passed: bool
+    value: Any
+    limit: Any
+
+    def as_dict(self) -> dict[str, Any]:
+        """The JSON form in report.json's ``gates`` and ``attempts``."""
+        return {"name": self.name, "passed": self.passed, "value": self.value,
+                "limit": self.limit}
+
+
+@dataclass(frozen=True)
+class Judged:
+    """One candidate solid after the STEP round trip.
+
+    step : the STEP bytes the gates were evaluated on.
+    shape : the re-read shape.
+    check : BRepCheck facts about ``shape``.
+    surface : its tessellation (mm), None when the solid gates failed.
+    distance : two-sided distance statistics, {} when not evaluated.
+    gates : the :class:`Gate` verdicts, in a fixed order.
+    seconds : time the judging took.
+    face_names : faces per ideal-geometry name; warnings : primitives left out.
+    """
+
+    step: bytes
+    shape: Any
+    check: ShapeCheck
+    surface: Mesh | None
+    distance: dict[str, float]
+    gates: tuple[Gate, ...]
+    seconds: float
+    face_names: dict[str, int] = field(default_factory=dict)
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def passed(self) -> bool:
+        return all(g.passed for g in self.gates)
+
+    @property
+    def n_passed(self) -> int:
+        return sum(g.passed for g in self.gates)
+
+    @property
+    def failed_gates(self) -> list[str]:
+        return [g.name for g in self.gates if not g.passed]
+
+    def gates_as_dicts(self) -> list[dict[str, Any]]:
+        """``gates`` in their JSON form."""
+        return [g.as_dict() for g in self.gates]
+
+
+class Judge:
+    """Evaluates candidate shapes against ``reference`` (closed, mm).
+
+    Parameters
+    ----------
+    reference : the mesh the result must match (the input, or the thickness-scaled shape).
+    n_bodies : the number of solids expected.
+    ideal : exact primitives fused/cut into every candidate before writing (may be empty).
+    product_name : STEP product name.
+    """
+
+    def __init__(self, reference: Mesh, n_bodies: int, *, ideal: IdealGeometry | None = None,
+                 product_name: str = "to2cad_part") -> None:
+        self.reference = reference
+        self.n_bodies = n_bodies
+        self.ideal = ideal if ideal is not None else IdealGeometry()
+        self.product_name = product_name
+        self.diag = reference.bbox_diagonal_mm
+
+    def __call__(self, shape: Any, *, full: bool = True, pcurves: bool | None = None) -> Judged:
+        """Judge ``shape``; ``full=False`` stops after the solid gates; ``pcurves``
+        overrides whether the STEP carries edge p-curves (curved faces want them)."""
+        t0 = time.perf_counter()
+        shape, face_names, warnings = apply_ideal(shape, self.ideal)
+        options: dict[str, Any] = {} if pcurves is None else {"pcurves": pcurves}
+        step = write_step(shape, product_name=self.product_name, face_names=face_names,
+                          **options)
+        reread = read_step(step)
+        check = check_shape(reread)
+        reason = "not evaluated (solid gates failed)" if full else "not evaluated"
+        gates = (*self._solid_gates(check),
+                 gate("p95_pct_diag", False, reason, GATE_MAX_P95_PCT_DIAG),
+                 gate("gmsh_surface_mesh", False, reason, True))
+        counts = {name: len(faces) for name, faces in face_names.items()}
+        judged = Judged(step, reread, check, None, {}, gates, time.perf_counter() - t0, counts,
+                        tuple(f"ideal geometry: {w}" for w in warnings))
+        return self.finish(judged) if full else judged
+
+    def finish(self, judged: Judged) -> Judged:
+        """Evaluate the distance and gmsh gates of a candidate whose solid gates hold."""
+        solid = tuple(g for g in judged.gates if g.name not in _EXPENSIVE)
+        if not all(g.passed for g in solid) or judged.surface is not None:
+            return judged
+        t0 = time.perf_counter()
+        surface = tessellate(judged.shape, TESSELLATION_DEFLECTION_FRACTION * self.diag)
+        distance = two_sided_distance(self.reference, surface)
+        gmsh_ok, gmsh_msg = surface_mesh_ok(judged.step, FEA_ELEMENT_SIZE_FRACTION * self.diag)
+        gates = (
+            *solid,
+            gate("p95_pct_diag", distance["p95_pct_diag"] <= GATE_MAX_P95_PCT_DIAG,
+                 distance["p95_pct_diag"], GATE_MAX_P95_PCT_DIAG),
+            gate("gmsh_surface_mesh", gmsh_ok, gmsh_msg, True),
+        )
+        return replace(judged, surface=surface, distance=distance, gates=gates,
+                       seconds=judged.seconds + time.perf_counter() - t0)
+
+    def _solid_gates(self, check: ShapeCheck) -> tuple[Gate, ...]:
+        v_ref = abs(self.reference.volume_mm3)
+        dev = 100.0 * (check.volume_mm3 - v_ref) / v_ref
+        return (
+            gate("valid_solid", check.valid, check.valid, True),
+            gate("solids_per_body", check.n_solids == self.n_bodies, check.n_solids,
+                 self.n_bodies),
+            gate("no_free_edges", check.closed, check.n_free_edges, 0),
+            gate("positive_volume", check.volume_mm3 > 0, check.volume_mm3, "> 0"),
+            gate("volume_deviation_pct", abs(dev) <= GATE_MAX_VOLUME_DEVIATION_PCT, dev,
+                 GATE_MAX_VOLUME_DEVIATION_PCT),
+        )
+
+
+def solid_ok(check: ShapeCheck, n_bodies: int) -> bool:
+    """One valid closed solid per body."""
+    return check.valid and check.closed and check.n_solids == n_bodies
+
+
+def gate(name: str, passed: bool, value: Any, limit: Any) -> Gate:
+    return Gate(name, bool(passed), value, limit)

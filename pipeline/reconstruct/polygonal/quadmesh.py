@@ -1,0 +1,205 @@
+"""Closed pure-quad remeshing of one shell (QuadriFlow) and the checks on its result.
+
+QuadriFlow (Huang et al., *QuadriFlow: A Scalable and Robust Method for
+Quadrangulation*, SGP 2018; the ``pyQuadriFlow`` ctypes wrapper) solves the
+integer position field as a minimum-cost flow, which keeps the output
+manifold; measured here it closed every corpus shell, where Instant Meshes
+left 8 of 11 open (DESIGN §5). Each result is still checked — closed,
+manifold, every quad non-degenerate, Euler characteristic equal to the
+input shell's, outward — and a failed check is retried with another seed
+and a denser target by the caller.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.core.mesh import Mesh
+from pipeline.errors import ReconstructionFailed
+
+__all__ = ["QuadMesh", "QuadLayout", "QuadCheck", "quadriflow", "check_quads", "shells",
+           "euler_characteristic", "split_triangles", "decimate"]
+
+
+@dataclass(frozen=True)
+class QuadMesh:
+    """vertices : (n, 3) float64 mm; quads : (q, 4) int64, counter-clockwise from outside."""
+
+    vertices: np.ndarray
+    quads: np.ndarray
+
+
+@dataclass(frozen=True)
+class QuadLayout:
+    """The closed quad meshes a polygonal solid was built on, kept for its variants.
+
+    shells : one quad mesh per shell, in the order the shells were covered (each body's
+        outer shell, then its cavities, bodies in order); quad_size_mm : their quad size.
+    A thickness variant moves these quads with the surface (:meth:`carried`) instead of
+    remeshing: no QuadriFlow run, and the variant's patches are the parent's patches.
+    """
+
+    shells: tuple[QuadMesh, ...]
+    quad_size_mm: float
+
+    def carried(self, source: Mesh, target: Mesh) -> QuadLayout:
+        """The layout moved from ``source`` onto ``target``, a deformed copy of it (same
+        faces: the MAT surface and its thickness-scaled version)."""
+        from pipeline.reconstruct.polygonal.project import carry_points
+
+        if not self.shells:
+            return self
+        sizes = np.cumsum([0, *(len(s.vertices) for s in self.shells)])
+        moved = carry_points(np.concatenate([s.vertices for s in self.shells]), source, target)
+        return QuadLayout(tuple(QuadMesh(moved[a:z], s.quads)
+                                for s, a, z in zip(self.shells, sizes[:-1], sizes[1:],
+                                                   strict=True)),
+                          self.quad_size_mm)
+
+
+@dataclass(frozen=True)
+class QuadCheck:
+    n_quads: int
+    n_boundary_edges: int
+    n_nonmanifold_edges: int
+    n_degenerate: int
+    euler: int
+    volume_mm3: float
+
+    def ok(self, euler: int) -> bool:
+        return (self.n_quads > 0 and self.n_boundary_edges == 0 and self.n_nonmanifold_edges == 0
+                and self.n_degenerate == 0 and self.euler == euler and self.volume_mm3 > 0)
+
+    def as_dict(self) -> dict[str, float | int]:
+        return dict(self.__dict__)
+
+
+def euler_characteristic(n_vertices: int, faces: np.ndarray) -> int:
+    """V − E + F of a polygon mesh with (m, k) faces (only referenced vertices count)."""
+    k = faces.shape[1]
+    edges = np.sort(np.concatenate([faces[:, [i, (i + 1) % k]] for i in range(k)]), axis=1)
+    n_edges = len(np.unique(edges, axis=0))
+    return int(len(np.unique(faces)) - n_edges + len(faces))
+
+
+def shells(mesh: Mesh) -> list[np.ndarray]:
+    """Face-index arrays of the edge-connected components of a welded, closed mesh."""
+    from pipeline.core.topology import face_components
+
+    n, label = face_components(mesh.n_vertices, mesh.faces)
+    return [np.flatnonzero(label == k) for k in range(n)]
+
+
+def quadriflow(vertices: np.ndarray, faces: np.ndarray, n_quads: int, *, seed: int) -> QuadMesh:
+    """QuadriFlow pure-quad remesh of one closed triangle shell to about ``n_quads`` quads."""
+    # QuadriFlow prints nothing on this build (checked), so stdout is left alone.
+    v, q = _remesh_quadriflow(vertices, faces, int(n_quads), int(seed))
+    used, inverse = np.unique(q.ravel(), return_inverse=True)
+    v, q = v[used], inverse.reshape(-1, 4)
+    if _signed_volume(v, q) < 0:
+        q = q[:, ::-1].copy()
+    return QuadMesh(v, q)
+
+
+def _remesh_quadriflow(vertices: np.ndarray, faces: np.ndarray, n_quads: int,
+                       seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``pyQuadriFlow`` library call with numpy buffers: its Python wrapper builds a
+    ctypes object per vertex and per face each way (0.45 s of 5 s on 136k triangles)."""
+    import ctypes
+
+    from pyQuadriFlow.pyQuadriFlow import MESH_DATA, QuadriFlow_clib
+
+    call = QuadriFlow_clib.remesh_quadriflow
+    call.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_int,
+                     ctypes.POINTER(ctypes.c_float * 3), ctypes.POINTER(ctypes.c_int * 3),
+                     *[ctypes.c_bool] * 5]
+    call.restype = ctypes.POINTER(MESH_DATA)
+    free = QuadriFlow_clib.free_mem
+    free.argtypes = [ctypes.POINTER(MESH_DATA)]
+    v32 = np.ascontiguousarray(vertices, dtype=np.float32)
+    f32 = np.ascontiguousarray(faces, dtype=np.int32)
+    # flags: preserve sharp, preserve boundary, adaptive scale, aggressive SAT, min-cost flow
+    result = call(n_quads, seed, len(v32), len(f32),
+                  v32.ctypes.data_as(ctypes.POINTER(ctypes.c_float * 3)),
+                  f32.ctypes.data_as(ctypes.POINTER(ctypes.c_int * 3)),
+                  False, False, False, False, False)
+    if not result:
+        raise ReconstructionFailed("QuadriFlow returned no result (NULL mesh data).")
+    data = result.contents
+    try:
+        if data.has_error:
+            detail = data.str_error.decode("ascii", "replace") if data.str_error else "no message"
+            raise ReconstructionFailed(f"QuadriFlow internal error: {detail}")
+        # QuadriFlow gives up without setting has_error on shells it cannot cover (a
+        # 4-triangle sliver cavity left by the union-of-balls rebuild): no vertices and
+        # NULL buffers, which ctypes would dereference as "NULL pointer access".
+        if data.nn_verts <= 0 or data.nn_faces <= 0 or not data.vertices or not data.faces:
+            raise ReconstructionFailed(
+                f"QuadriFlow produced an empty quad mesh ({data.nn_verts} vertices, "
+                f"{data.nn_faces} quads) for a shell of {len(f32)} triangles, target "
+                f"{n_quads} quads.")
+        v = np.ctypeslib.as_array(data.vertices, shape=(data.nn_verts,)).astype(np.float64)
+        q = np.ctypeslib.as_array(data.faces, shape=(data.nn_faces,)).astype(np.int64)
+    finally:
+        free(result)
+    return v.reshape(-1, 3), q.reshape(-1, 4)
+
+
+def split_triangles(vertices: np.ndarray, faces: np.ndarray) -> QuadMesh:
+    """Every triangle into three quads (corner, edge midpoints, centroid).
+
+    A closed, manifold triangle mesh always gives a closed, manifold pure-quad
+    mesh with the same Euler characteristic (one Catmull-Clark step of a
+    triangle mesh): the fallback where QuadriFlow fails a check.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    directed = np.stack([f, np.roll(f, -1, axis=1)], axis=-1).reshape(-1, 2)
+    edges, edge_of = np.unique(np.sort(directed, axis=1), axis=0, return_inverse=True)
+    edge_of = edge_of.reshape(-1, 3) + len(v)
+    centre = np.arange(len(f)) + len(v) + len(edges)
+    points = np.concatenate([v, v[edges].mean(axis=1), v[f].mean(axis=1)])
+    quads = np.concatenate([
+        np.stack([f[:, i], edge_of[:, i], centre, edge_of[:, (i + 2) % 3]], axis=1)
+        for i in range(3)])
+    return QuadMesh(points, quads)
+
+
+def decimate(vertices: np.ndarray, faces: np.ndarray, n_faces: int) -> tuple[np.ndarray,
+                                                                            np.ndarray]:
+    """Topology-preserving quadric edge collapse to about ``n_faces`` triangles (pymeshlab)."""
+    import pymeshlab
+
+    if n_faces >= len(faces):
+        return np.asarray(vertices), np.asarray(faces)
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(np.asarray(vertices, np.float64),
+                               np.asarray(faces, dtype=np.int32)))
+    ms.meshing_decimation_quadric_edge_collapse(targetfacenum=int(n_faces), preservetopology=True,
+                                                preservenormal=True, qualitythr=0.5)
+    m = ms.current_mesh()
+    return (np.asarray(m.vertex_matrix(), dtype=np.float64),
+            np.asarray(m.face_matrix(), dtype=np.int64))
+
+
+def check_quads(quad_mesh: QuadMesh) -> QuadCheck:
+    """Edge incidence, degenerate quads, Euler characteristic and volume of a quad mesh."""
+    q = quad_mesh.quads
+    edges = np.sort(np.concatenate([q[:, [i, (i + 1) % 4]] for i in range(4)]), axis=1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    degenerate = int(sum(len(set(f)) < 4 for f in q.tolist()))
+    return QuadCheck(
+        n_quads=len(q), n_boundary_edges=int((counts == 1).sum()),
+        n_nonmanifold_edges=int((counts > 2).sum()), n_degenerate=degenerate,
+        euler=int(len(np.unique(q)) - len(counts) + len(q)),
+        volume_mm3=_signed_volume(quad_mesh.vertices, q))
+
+
+def _signed_volume(v: np.ndarray, q: np.ndarray) -> float:
+    if len(q) == 0:
+        return 0.0
+    tris = np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]])
+    a, b, c = (v[tris[:, i]] - v.mean(axis=0) for i in range(3))
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)

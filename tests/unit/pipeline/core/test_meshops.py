@@ -1,0 +1,93 @@
+"""The one weld (pipeline/core/meshops.py) and the one boundary-loop walk
+(pipeline/core/topology.py): known answers on a square and a tetrahedron."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.core.meshops import merge_vertices, weld
+from pipeline.core.topology import boundary_loops
+
+#: the unit square in z = 0 as two triangles sharing the edge (1, 0, 0)-(0, 1, 0)
+SQUARE = np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]],
+                   [[1, 0, 0], [1, 1, 0], [0, 1, 0]]], dtype=float)
+TETRA_V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=float)
+TETRA_F = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
+
+
+def test_weld_two_triangles_sharing_an_edge_gives_four_vertices():
+    mesh = weld(SQUARE)
+    assert mesh.n_vertices == 4 and mesh.n_faces == 2
+    # vertices in lexicographic order, faces keep their corners
+    np.testing.assert_array_equal(mesh.vertices, [[0, 0, 0], [0, 1, 0], [1, 0, 0], [1, 1, 0]])
+    np.testing.assert_array_equal(mesh.faces, [[0, 2, 1], [2, 3, 1]])
+    np.testing.assert_array_equal(mesh.triangles, SQUARE)
+
+
+def test_weld_merges_jitter_within_the_tolerance_only():
+    jittered = SQUARE.copy()
+    jittered[1, 0] += [2e-7, -3e-7, 1e-7]  # the second copy of (1, 0, 0), within 1e-6
+    jittered[1, 2] += [0.0, 4e-6, 0.0]  # the second copy of (0, 1, 0), beyond it
+    mesh = weld(jittered, tolerance_mm=1e-6)
+    assert mesh.n_vertices == 5
+    # the first corner of a cell is its position
+    np.testing.assert_array_equal(mesh.vertices[mesh.faces[1, 0]], [1, 0, 0])
+    assert weld(jittered, tolerance_mm=1e-5).n_vertices == 4
+    assert weld(jittered, tolerance_mm=0.0).n_vertices == 6
+
+
+def test_weld_does_not_modify_its_input():
+    soup = SQUARE.copy()
+    soup[1, 0] += 1e-7
+    before = soup.copy()
+    weld(soup)
+    np.testing.assert_array_equal(soup, before)
+    vertices, faces = TETRA_V.copy(), TETRA_F.copy()
+    merge_vertices(vertices, faces, tolerance_mm=1e-9, drop_collapsed=True)
+    np.testing.assert_array_equal(vertices, TETRA_V)
+    np.testing.assert_array_equal(faces, TETRA_F)
+
+
+def test_weld_empty_and_bad_input():
+    assert weld(np.zeros((0, 3, 3))).n_faces == 0
+    with pytest.raises(ValueError):
+        merge_vertices(np.zeros((3, 2)), np.array([[0, 1, 2]]), tolerance_mm=1e-6)
+    with pytest.raises(ValueError):
+        weld(SQUARE, tolerance_mm=-1.0)
+
+
+def test_merge_vertices_maps_every_input_vertex():
+    # the tetrahedron with vertex 1 split in two copies and an unused vertex 5
+    vertices = np.concatenate([TETRA_V, [[1, 0, 0], [9, 9, 9]]])
+    faces = TETRA_F.copy()
+    faces[2, 0] = 4  # face (1, 2, 3) uses the copy
+    mesh, old_to_new = merge_vertices(vertices, faces, tolerance_mm=0.0)
+    assert mesh.n_vertices == 4 and mesh.n_faces == 4
+    assert old_to_new[1] == old_to_new[4] and old_to_new[5] == -1
+    np.testing.assert_array_equal(mesh.vertices[old_to_new[:5]], vertices[:5])
+    np.testing.assert_array_equal(mesh.faces, old_to_new[faces])
+
+
+def test_merge_vertices_drops_collapsed_faces_on_request():
+    vertices = np.concatenate([TETRA_V, [[1e-12, 0, 0]]])
+    faces = np.concatenate([TETRA_F, [[0, 4, 1]]])  # collapses onto vertex 0
+    assert merge_vertices(vertices, faces, tolerance_mm=1e-9)[0].n_faces == 5
+    mesh, old_to_new = merge_vertices(vertices, faces, tolerance_mm=1e-9, drop_collapsed=True)
+    assert mesh.n_faces == 4 and old_to_new[4] == old_to_new[0]
+
+
+def test_boundary_loops_of_a_square_is_one_loop_of_four():
+    mesh = weld(SQUARE)
+    loops, closed = boundary_loops(mesh.faces)
+    assert len(loops) == 1 and closed == [True]
+    assert sorted(loops[0].tolist()) == [0, 1, 2, 3]
+    # in the faces' winding: consecutive loop vertices are directed face edges
+    directed = {tuple(e) for f in mesh.faces.tolist() for e in zip(f, f[1:] + f[:1], strict=True)}
+    ring = loops[0].tolist()
+    assert all((a, b) in directed for a, b in zip(ring, ring[1:] + ring[:1], strict=True))
+
+
+def test_boundary_loops_of_a_closed_tetrahedron_is_none():
+    assert boundary_loops(TETRA_F) == ([], [])
+    assert boundary_loops(np.zeros((0, 3), dtype=np.int64)) == ([], [])
