@@ -85,7 +85,8 @@ def euler_characteristic(n_vertices: int, faces: np.ndarray) -> int:
 
 
 def shells(mesh: Mesh) -> list[np.ndarray]:
-    """Face-index arrays of the edge-connected components of a welded, closed mesh."""
+    """Face-index arrays of the vertex-connected components of a welded, closed mesh
+    (two shells touching at one vertex count as one: QuadriFlow then sees them together)."""
     from pipeline.core.topology import face_components
 
     n, label = face_components(mesh.n_vertices, mesh.faces)
