@@ -44,7 +44,7 @@ def test_motor_mount_non_design_holes_exact_in_step():
     inputs = ReconstructInputs(mesh=prepared.mesh, bodies=prepared.bodies,
                                reference=prepared.reference, params=params, ideal=ideal)
     judge = Judge(prepared.reference, len(prepared.bodies), ideal=ideal)
-    judged, _ = STRATEGIES[Strategy.FACETED](inputs, judge, lambda step, fraction: None)
+    judged = STRATEGIES[Strategy.FACETED](inputs, judge, lambda step, fraction: None).judged
     assert judged.passed, judged.failed_gates
     names = read_face_names(judged.step)
     for hole in holes:
