@@ -57,6 +57,8 @@ __all__ = ["STAGES", "VARIANT_STAGES", "JobInputs", "PipelineOutput", "MedialOnl
 STAGES = ("ingest", "prepare", "medial", "decompose", "reconstruct", "export", "verify")
 #: the stages a variant job re-runs from a stored Analysis
 VARIANT_STAGES = ("reconstruct", "export", "verify")
+#: the stages ``to2cad medial`` runs (:func:`medial_only`)
+MEDIAL_ONLY_STAGES = STAGES[:3]
 #: a thickness variant's load-case regions grow by |s − 1| × this percentile of the
 #: medial radii (its faces moved by (s − 1) r: the motor mount's 1.25 variant had 3 of
 #: its 4 flange loads in no region, its flange face 0.5 mm above the 1 mm thin boxes)
@@ -383,30 +385,20 @@ class MedialOnly:
 def medial_only(data: bytes, filename: str, params_kwargs: dict[str, Any]) -> MedialOnly:
     """Run the first stages and the MAT on STL ``data``; pipeline errors propagate."""
     params = ReconstructParams(**params_kwargs)
-    seconds: dict[str, float] = {}
-    t0 = time.perf_counter()
-    try:
+    tracker = _Tracker(guard(None), stages=MEDIAL_ONLY_STAGES)
+    with tracker.stage("ingest", ReconstructionFailed):
         ingested = ingest(data, filename, params)
-        seconds["ingest"] = time.perf_counter() - t0
-        t1 = time.perf_counter()
+    with tracker.stage("prepare", ReconstructionFailed):
         prepared = prepare(ingested.mesh, params.target_faces)
-        seconds["prepare"] = time.perf_counter() - t1
-        t2 = time.perf_counter()
+    with tracker.stage("medial", ReconstructionFailed):
         stage = run_medial(prepared.reference, params.mat_method)
-        seconds["medial"] = time.perf_counter() - t2
-    except PipelineError:
-        raise
-    except Exception as exc:
-        reraise_if_host(exc)
-        raise ReconstructionFailed(f"The medial computation failed unexpectedly: "
-                                   f"{type(exc).__name__}: {str(exc)[:300]}") from exc
     report = stage.report
     summary = {
         "input": filename,
         "mat_method": params.mat_method.value,
         "n_points": report["n_points"],
         "seconds_mat": report["seconds_mat"],
-        "stages": {name: {"seconds": s} for name, s in seconds.items()},
+        "stages": dict(tracker.stages),
         "medial": {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
                    for k, v in report.items()},
     }
