@@ -30,7 +30,7 @@ from pipeline.decompose.ideal import (
     hole_cuts,
     on_primitives,
 )
-from pipeline.decompose.sheets import decompose
+from pipeline.decompose.sheets import Decomposition, decompose
 from pipeline.decompose.stage import run_decompose
 from pipeline.errors import ExportFailed, PipelineError, ReconstructionFailed
 from pipeline.export.fea.sizing import fea_sizing
@@ -209,7 +209,7 @@ class _Shape:
     surface: Mesh | None
     artifacts: Mapping[str, bytes]
     ideal: IdealGeometry
-    decomposition: Any = None
+    decomposition: Decomposition | None = None
     report: dict[str, Any] | None = None
     warnings: tuple[str, ...] = ()
     quad_layout: QuadLayout | None = None

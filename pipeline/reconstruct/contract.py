@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 from pipeline.core.mesh import Mesh
 from pipeline.core.topology import Body
 from pipeline.decompose.ideal import IdealGeometry
+from pipeline.decompose.sheets import Decomposition
 from pipeline.medial.axis import MedialAxis
 from pipeline.params import ReconstructParams
 from pipeline.progress import ProgressFn
@@ -55,7 +56,7 @@ class ReconstructInputs:
     medial: MedialAxis | None = None
     mat_surface: Mesh | None = None
     ideal: IdealGeometry = field(default_factory=IdealGeometry)
-    decomposition: Any = None
+    decomposition: Decomposition | None = None
     quad_layout: QuadLayout | None = None
 
 

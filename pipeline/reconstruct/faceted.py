@@ -41,16 +41,17 @@ def faceted(inputs: ReconstructInputs, judge: Judge,
     for k, (label, make) in enumerate(candidates):
         progress(f"judge {label}", 0.2 + 0.25 * k)
         judged = judge(make(), full=False)
-        if chosen is None or solid_ok(judged.check, len(bodies)):
+        ok = solid_ok(judged.check, len(bodies))
+        if chosen is None or ok:
             chosen = (label, judged)
-        if solid_ok(judged.check, len(bodies)):
+        if ok:
             break
         warnings.append(f"{label}: the STEP did not re-read as {len(bodies)} valid closed "
                         f"solid(s) (valid={judged.check.valid}, solids={judged.check.n_solids}, "
                         f"free edges={judged.check.n_free_edges})")
     assert chosen is not None
-    label, _ = chosen
+    label, best = chosen
     progress("gates", 0.85)
-    judged = judge.finish(chosen[1])
+    judged = judge.finish(best)
     return StrategyResult(judged, warnings=tuple(warnings),
                           details={"variant": label, "n_faces_before_merge": mesh.n_faces})
