@@ -80,6 +80,18 @@ class Mesh:
     def bbox_diagonal_mm(self) -> float:
         return float(np.linalg.norm(self.bbox[1] - self.bbox[0]))
 
+    @property
+    def edge_lengths(self) -> np.ndarray:
+        """(m, 3) float64 length of each face's edge from corner k - 1 to corner k, mm
+        (computed on each call, not kept)."""
+        tris = self.triangles
+        return np.linalg.norm(tris - np.roll(tris, 1, axis=1), axis=2)
+
+    @property
+    def median_edge_mm(self) -> float:
+        """Median edge length (each edge counted once per face using it), mm."""
+        return float(np.median(self.edge_lengths))
+
     @cached_property
     def area_mm2(self) -> float:
         return float(triangle_areas(self.triangles).sum())

@@ -16,7 +16,8 @@ from pipeline.core.topology import edge_stats, split_bodies
 from pipeline.tolerances import MAX_HOLE_EDGES, WELD_TOLERANCE_MM
 
 __all__ = ["weld", "merge_vertices", "compact", "repair", "decimate", "check_closed_mesh",
-           "self_intersecting_faces", "orient_outward", "surface_deviation"]
+           "self_intersecting_faces", "orient_outward", "surface_deviation", "to_meshset",
+           "from_meshset"]
 
 
 def weld(triangles: np.ndarray, *, tolerance_mm: float = WELD_TOLERANCE_MM) -> Mesh:
@@ -92,7 +93,7 @@ def compact(vertices: np.ndarray, faces: np.ndarray) -> Mesh:
 
 def repair(mesh: Mesh) -> Mesh:
     """pymeshlab clean-up: duplicates, null faces, non-manifold parts, small holes, winding."""
-    ms = _meshset(mesh)
+    ms = to_meshset(mesh)
     ms.meshing_remove_duplicate_vertices()
     ms.meshing_remove_duplicate_faces()
     ms.meshing_remove_null_faces()
@@ -101,12 +102,12 @@ def repair(mesh: Mesh) -> Mesh:
     ms.meshing_close_holes(maxholesize=MAX_HOLE_EDGES, selfintersection=False)
     ms.meshing_re_orient_faces_coherently()
     ms.meshing_remove_unreferenced_vertices()
-    return _from_meshset(ms)
+    return from_meshset(ms)
 
 
 def decimate(mesh: Mesh, target_faces: int) -> Mesh:
     """Quadric edge collapse to ``target_faces``, topology and normals preserved."""
-    ms = _meshset(mesh)
+    ms = to_meshset(mesh)
     ms.meshing_decimation_quadric_edge_collapse(
         targetfacenum=int(target_faces),
         qualitythr=0.3,
@@ -118,7 +119,7 @@ def decimate(mesh: Mesh, target_faces: int) -> Mesh:
         autoclean=True,
     )
     ms.meshing_remove_unreferenced_vertices()
-    return _from_meshset(ms)
+    return from_meshset(ms)
 
 
 def check_closed_mesh(mesh: Mesh) -> str | None:
@@ -137,7 +138,7 @@ def check_closed_mesh(mesh: Mesh) -> str | None:
 def self_intersecting_faces(mesh: Mesh) -> int:
     """How many faces of ``mesh`` intersect another (pymeshlab; faces sharing a vertex
     or an edge do not count)."""
-    ms = _meshset(mesh)
+    ms = to_meshset(mesh)
     ms.compute_selection_by_self_intersections_per_face()
     return int(ms.current_mesh().selected_face_number())
 
@@ -170,7 +171,8 @@ def surface_deviation(reference: Mesh, candidate: Mesh) -> dict[str, float]:
             "rms_mm": float(res["RMS"])}
 
 
-def _meshset(mesh: Mesh):  # noqa: ANN202 - pymeshlab imported lazily
+def to_meshset(mesh: Mesh):  # noqa: ANN202 - pymeshlab imported lazily
+    """A ``pymeshlab.MeshSet`` holding a copy of ``mesh`` (its only, current mesh)."""
     import pymeshlab
 
     ms = pymeshlab.MeshSet()
@@ -178,7 +180,7 @@ def _meshset(mesh: Mesh):  # noqa: ANN202 - pymeshlab imported lazily
     return ms
 
 
-def _from_meshset(ms) -> Mesh:  # noqa: ANN001
+def from_meshset(ms) -> Mesh:  # noqa: ANN001
     m = ms.current_mesh()
     vertices = np.asarray(m.vertex_matrix(), dtype=np.float64)
     faces = np.asarray(m.face_matrix(), dtype=np.int64)

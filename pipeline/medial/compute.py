@@ -36,7 +36,7 @@ from pipeline.tolerances import (
     MIN_VOLUME_MM3,
 )
 
-__all__ = ["MatMethod", "MedialResult", "medial_axis", "compute_balls", "median_edge_mm"]
+__all__ = ["MatMethod", "MedialResult", "medial_axis", "compute_balls"]
 
 
 @dataclass(frozen=True)
@@ -73,7 +73,7 @@ def medial_axis(
     if abs(mesh.volume_mm3) < MIN_VOLUME_MM3:
         raise InvalidInput("the mesh encloses no volume; it has no medial axis")
     points = np.asarray(mesh.vertices)
-    edge = median_edge_mm(mesh)
+    edge = mesh.median_edge_mm  # the sample spacing of the MAT
     progress("balls", 0.0)
     t0 = time.perf_counter()
     # one kd-tree of the samples for the balls, the importance test and the labels
@@ -107,13 +107,6 @@ def medial_axis(
     report["seconds_balls"] = seconds_balls
     report["seconds_mat"] = time.perf_counter() - t0
     return MedialResult(axis=axis, report=report)
-
-
-def median_edge_mm(mesh: Mesh) -> float:
-    """Median edge length of a mesh (mm): the sample spacing of the MAT."""
-    tri = mesh.triangles
-    lengths = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2)
-    return float(np.median(lengths))
 
 
 def _report(axis: MedialAxis, balls: BallResult, removed: dict[str, int],

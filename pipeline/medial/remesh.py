@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.core.mesh import Mesh
-from pipeline.core.meshops import compact, surface_deviation
+from pipeline.core.meshops import from_meshset, surface_deviation, to_meshset
 from pipeline.errors import InvalidInput
 from pipeline.tolerances import (
     MAT_MAX_EDGES_PER_DIAG,
@@ -67,7 +67,7 @@ def remesh_for_mat(mesh: Mesh, *, max_vertices: int = MAT_MAX_VERTICES,
     """
     if mesh.n_faces < 4:
         raise InvalidInput("the medial axis needs a closed mesh with at least 4 faces")
-    edge_in = _median_edge(mesh)
+    edge_in = mesh.median_edge_mm
     target, staircase = target_edge_mm(mesh, edge_in, max_vertices, edges_per_diag)
     steps = TAUBIN_MIN_STEPS
     if staircase:
@@ -121,10 +121,8 @@ def split_normals(mesh: Mesh, sharp_deg: float) -> tuple[np.ndarray, np.ndarray,
 def _remesh_smooth(mesh: Mesh, target: float, steps: int) -> Mesh:
     import pymeshlab
 
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(np.array(mesh.vertices), np.array(mesh.faces, dtype=np.int32)))
-    longest = float(np.linalg.norm(mesh.triangles - np.roll(mesh.triangles, 1, axis=1),
-                                   axis=2).max())
+    ms = to_meshset(mesh)
+    longest = float(mesh.edge_lengths.max())
     if longest > 3.0 * target:  # a few huge facets: the remesher alone would not get there
         ms.meshing_surface_subdivision_midpoint(
             iterations=min(10, math.ceil(math.log2(longest / target)) + 1),
@@ -132,11 +130,5 @@ def _remesh_smooth(mesh: Mesh, target: float, steps: int) -> Mesh:
     ms.meshing_isotropic_explicit_remeshing(iterations=4, targetlen=pymeshlab.PureValue(target),
                                             featuredeg=MAT_SHARP_EDGE_DEG)
     ms.apply_coord_taubin_smoothing(lambda_=0.5, mu=-0.53, stepsmoothnum=int(steps))
-    m = ms.current_mesh()
-    return compact(np.asarray(m.vertex_matrix(), dtype=np.float64),
-                   np.asarray(m.face_matrix(), dtype=np.int64))
+    return from_meshset(ms)
 
-
-def _median_edge(mesh: Mesh) -> float:
-    tri = mesh.triangles
-    return float(np.median(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2)))

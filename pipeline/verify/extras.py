@@ -71,22 +71,18 @@ def _proposal_surface(mesh: Mesh, element_size_mm: float) -> Mesh:
 
     import pymeshlab
 
-    from pipeline.core.meshops import compact, decimate
+    from pipeline.core.meshops import decimate, from_meshset, to_meshset
 
     if mesh.n_faces > STIFFNESS_PROPOSAL_MAX_FACES:
         mesh = decimate(mesh, STIFFNESS_PROPOSAL_MAX_FACES)
-    tris = mesh.triangles
-    longest = float(np.linalg.norm(tris - np.roll(tris, 1, axis=1), axis=2).max())
+    longest = float(mesh.edge_lengths.max())
     if longest <= 2.0 * element_size_mm:
         return mesh
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(np.array(mesh.vertices), np.array(mesh.faces, dtype=np.int32)))
+    ms = to_meshset(mesh)
     ms.meshing_surface_subdivision_midpoint(
         iterations=min(10, math.ceil(math.log2(longest / element_size_mm)) + 1),
         threshold=pymeshlab.PureValue(element_size_mm))
-    m = ms.current_mesh()
-    return compact(np.asarray(m.vertex_matrix(), dtype=np.float64),
-                   np.asarray(m.face_matrix(), dtype=np.int64))
+    return from_meshset(ms)
 
 
 def _failed(reason: str) -> dict[str, Any]:

@@ -73,7 +73,7 @@ class SurfaceData:
         self.normals = cross / np.maximum(np.linalg.norm(cross, axis=1), 1e-300)[:, None]
         self.indptr, self.indices = _face_adjacency(mesh.faces)
         self.staircase_fraction = _lattice_fraction(self.normals, self.areas)
-        self.median_edge = float(np.median(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2)))
+        self.median_edge = mesh.median_edge_mm
         if self.staircase_fraction >= STAIRCASE_FRACTION:
             self.smooth_normals = _smooth_within(self.centroids, self.normals, self.areas,
                                                  STAIRCASE_SMOOTHING_EDGES * self.median_edge)

@@ -24,7 +24,7 @@ import numpy as np
 
 from pipeline.core.distance import point_triangle_distance_kernel
 from pipeline.core.mesh import Mesh
-from pipeline.core.meshops import compact, self_intersecting_faces
+from pipeline.core.meshops import from_meshset, self_intersecting_faces, to_meshset
 from pipeline.core.voxel import fill_small_voids, zero_level_surface
 from pipeline.errors import ExportFailed
 from pipeline.progress import reraise_if_host
@@ -117,13 +117,10 @@ def _remeshed(mesh: Mesh, edge_mm: float) -> Mesh:
     import pymeshlab
 
 
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(np.array(mesh.vertices), np.array(mesh.faces, dtype=np.int32)))
+    ms = to_meshset(mesh)
     ms.meshing_isotropic_explicit_remeshing(iterations=6, targetlen=pymeshlab.PureValue(edge_mm),
                                             featuredeg=RESURFACE_FEATURE_DEG)
-    m = ms.current_mesh()
-    return compact(np.asarray(m.vertex_matrix(), dtype=np.float64),
-                   np.asarray(m.face_matrix(), dtype=np.int64))
+    return from_meshset(ms)
 
 
 @nb.njit(cache=True)

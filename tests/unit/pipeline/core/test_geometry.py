@@ -155,3 +155,14 @@ def test_fix_orientation_reverses_inside_out_solid():
     assert shape_volume(shape) == pytest.approx(-120.0)
     fixed = check_shape(read_step(write_step(fix_orientation(shape))))
     assert fixed.valid and fixed.volume_mm3 == pytest.approx(120.0)
+
+
+def test_edge_lengths_are_per_face_corner_to_previous_corner():
+    # a 3-4-5 right triangle and a unit-height apex: every length is known
+    mesh = Mesh(np.array([[0, 0, 0], [3, 0, 0], [0, 4, 0], [0, 0, 1.0]]),
+                np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]))
+    lengths = mesh.edge_lengths
+    np.testing.assert_allclose(lengths[0], [3.0, 4.0, 5.0])  # |c0-c2|, |c1-c0|, |c2-c1|
+    assert lengths.shape == (4, 3)
+    assert mesh.median_edge_mm == pytest.approx(np.median(
+        [3, 4, 5, 1, 3, np.sqrt(10), 4, 1, np.sqrt(17), np.sqrt(10), 5, np.sqrt(17)]))
