@@ -13,6 +13,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from pipeline.core.mesh import Mesh, signed_volume
+from pipeline.core.unique import unique_int_rows
 
 __all__ = [
     "EdgeStats",
@@ -114,9 +115,8 @@ def boundary_loops(faces: np.ndarray) -> tuple[list[np.ndarray], list[bool]]:
     if len(faces) == 0:
         return [], []
     edges = np.vstack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    _, inverse, counts = np.unique(np.sort(edges, axis=1), axis=0, return_inverse=True,
-                                   return_counts=True)
-    directed = edges[counts[inverse.ravel()] == 1]
+    _, _, inverse, counts = unique_int_rows(np.sort(edges, axis=1))
+    directed = edges[counts[inverse] == 1]
     following: dict[int, list[int]] = {}
     for a, b in directed.tolist():
         following.setdefault(a, []).append(b)

@@ -1,4 +1,4 @@
-"""Sort-based ``np.unique`` replacements for the medial stage's integer arrays.
+"""Sort-based ``np.unique`` replacements for integer arrays (medial graph, edge and face keys).
 
 numpy 2.4's ``np.unique`` measured 19-34 s on 12M int64 values where ``np.sort``
 takes 0.6 s (and ``axis=0`` on rows is slower still), which made the medial mesh

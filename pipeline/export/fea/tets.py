@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.core.unique import unique_int_rows
+
 __all__ = ["TET_FACES", "tet_boundary_faces", "skin_triangles", "sicn_histogram"]
 
 #: the face opposite corner i of a tet, wound outward when the tet is positively oriented
@@ -24,9 +26,8 @@ def tet_boundary_faces(tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     owners : (f,) int64 the row of ``tets`` each face belongs to.
     """
     faces = np.asarray(tets)[:, :4][:, TET_FACES].reshape(-1, 3)
-    _, inverse, counts = np.unique(np.sort(faces, axis=1), axis=0, return_inverse=True,
-                                   return_counts=True)
-    rows = np.flatnonzero(counts[inverse.ravel()] == 1)
+    _, _, inverse, counts = unique_int_rows(np.sort(faces, axis=1))
+    rows = np.flatnonzero(counts[inverse] == 1)
     return faces[rows], rows // 4
 
 
