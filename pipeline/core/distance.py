@@ -16,7 +16,7 @@ import numba as nb
 import numpy as np
 from scipy.spatial import cKDTree
 
-from pipeline.core.mesh import Mesh, triangle_areas
+from pipeline.core.mesh import Mesh, triangle_areas, triangle_normals
 from pipeline.tolerances import DISTANCE_MAX_TRIANGLE_RADIUS_FRACTION, DISTANCE_SAMPLES
 
 __all__ = ["nearest_on_mesh", "sample_surface", "point_triangle_distance",
@@ -155,10 +155,7 @@ def nearest_on_mesh(points: np.ndarray, mesh: Mesh, *, k: int = 8,
         best_tri[owner[head][better]] = cand[head][better]
         dist[start:start + chunk] = best
         nearest[start:start + chunk] = best_tri
-    t = tris[nearest]
-    normals = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
-    normals /= np.maximum(np.linalg.norm(normals, axis=1), 1e-300)[:, None]
-    return dist, normals
+    return dist, triangle_normals(tris[nearest])
 
 
 def two_sided_distance(reference: Mesh, candidate: Mesh, *, n_samples: int = DISTANCE_SAMPLES,

@@ -7,7 +7,7 @@ from functools import cached_property
 
 import numpy as np
 
-__all__ = ["Mesh", "triangle_areas", "signed_volume"]
+__all__ = ["Mesh", "triangle_areas", "triangle_normals", "signed_volume"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -124,6 +124,13 @@ def triangle_areas(triangles: np.ndarray) -> np.ndarray:
     """(m,) areas in mm^2 of (m, 3, 3) triangles."""
     cross = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
     return 0.5 * np.linalg.norm(cross, axis=1)
+
+
+def triangle_normals(triangles: np.ndarray) -> np.ndarray:
+    """(m, 3) unit normals of (m, 3, 3) triangles, by the right-hand rule over their
+    corners (zero for a degenerate triangle)."""
+    cross = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    return cross / np.maximum(np.linalg.norm(cross, axis=1), 1e-300)[:, None]
 
 
 def signed_volume(triangles: np.ndarray) -> float:

@@ -22,7 +22,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial import cKDTree
 
-from pipeline.core.mesh import Mesh, triangle_areas
+from pipeline.core.mesh import Mesh, triangle_areas, triangle_normals
 from pipeline.decompose.ideal.constants import (
     FEATURE_ANGLE_DEG,
     GROW_GAP_EDGES,
@@ -68,9 +68,8 @@ class SurfaceData:
         tri = mesh.triangles
         self.tri = tri
         self.centroids = tri.mean(axis=1)
-        cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         self.areas = triangle_areas(tri)
-        self.normals = cross / np.maximum(np.linalg.norm(cross, axis=1), 1e-300)[:, None]
+        self.normals = triangle_normals(tri)
         self.indptr, self.indices = _face_adjacency(mesh.faces)
         self.staircase_fraction = _lattice_fraction(self.normals, self.areas)
         self.median_edge = mesh.median_edge_mm

@@ -27,6 +27,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from pipeline.core.mesh import triangle_normals
 from pipeline.export.fea.tets import skin_triangles
 from pipeline.ingest.loadcase import Region
 from pipeline.kernels.gmsh import TET4, TET10, session
@@ -43,8 +44,7 @@ def face_groups_in_regions(nodes: np.ndarray, skin: np.ndarray,
                            regions: Mapping[str, Region]) -> dict[str, np.ndarray]:
     """Boundary triangles whose three corners lie in each region (and face its way)."""
     groups = {}
-    cross = np.cross(nodes[skin[:, 1]] - nodes[skin[:, 0]], nodes[skin[:, 2]] - nodes[skin[:, 0]])
-    normals = cross / np.maximum(np.linalg.norm(cross, axis=1), 1e-300)[:, None]
+    normals = triangle_normals(nodes[skin])
     for name, region in regions.items():
         inside = region.contains(nodes)
         keep = inside[skin].all(axis=1) & region.faces_toward(normals)

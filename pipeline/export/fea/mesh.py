@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from pipeline.core.mesh import triangle_normals
 from pipeline.errors import ExportFailed
 from pipeline.export.fea.tets import sicn_histogram, skin_triangles
 from pipeline.kernels.gmsh import (
@@ -103,8 +104,7 @@ def transfer_named_groups(step: bytes, fea: FeaMesh, *, tolerance_mm: float) -> 
     skin = skin_triangles(fea.tets, fea.nodes)
     corners = fea.nodes[skin]
     centroids = corners.mean(axis=1)
-    normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-    normals /= np.maximum(np.linalg.norm(normals, axis=1), 1e-300)[:, None]
+    normals = triangle_normals(corners)
     cos_max = np.cos(np.radians(FEA_NAME_TRANSFER_MAX_ANGLE_DEG))
     groups: dict[str, np.ndarray] = {}
     for name, faces in names.items():
@@ -302,4 +302,3 @@ def _surface_triangles(gmsh, tags: list[int], index: Callable[[np.ndarray], np.n
 def _call(cb: Callable[[str, float], None] | None, name: str, fraction: float) -> None:
     if cb is not None:
         cb(name, fraction)
-

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.core.mesh import Mesh
+from pipeline.core.mesh import Mesh, triangle_normals
 from pipeline.tolerances import (
     FEA_ELEMENT_SIZE_FRACTION,
     FEA_ELEMENTS_THROUGH_WALL,
@@ -43,10 +43,8 @@ def ray_thickness_mm(mesh: Mesh, *, n_samples: int = FEA_THICKNESS_SAMPLES,
     n_faces = len(tris)
     n = int(min(n_samples, n_faces, max(1, _MAX_PAIR_TESTS // max(n_faces, 1))))
     pick = rng.choice(n_faces, size=n, replace=False) if n < n_faces else np.arange(n_faces)
-    cross = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
-    normals = cross / np.maximum(np.linalg.norm(cross, axis=1), 1e-300)[:, None]
     origins = tris[pick].mean(axis=1)
-    dirs = -normals[pick]
+    dirs = -triangle_normals(tris[pick])
     out = np.full(n, np.inf)
     for start in range(0, n, _CHUNK):
         sl = slice(start, start + _CHUNK)

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.core.mesh import Mesh
+from pipeline.core.mesh import Mesh, triangle_normals
 from pipeline.errors import ExportFailed
 from pipeline.export.fea.mesh import FeaMesh
 from pipeline.export.fea.tets import sicn_histogram
@@ -119,11 +119,9 @@ def _merge_shell(gmsh: Any, surface: Mesh, faces: np.ndarray, tmp: str, name: st
 def _binary_stl(triangles: np.ndarray) -> bytes:
     """Binary STL of (m, 3, 3) corners. The header must not be all zero bytes: gmsh
     4.15 refused such a file of 12 triangles ("Error loading")."""
-    cross = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
-    normals = cross / np.maximum(np.linalg.norm(cross, axis=1), 1e-300)[:, None]
     records = np.zeros(len(triangles), dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)),
                                               ("a", "<u2")])
-    records["n"] = normals
+    records["n"] = triangle_normals(triangles)
     records["v"] = triangles
     header = b"binary STL written by to2cad".ljust(80, b" ")
     return header + np.uint32(len(triangles)).tobytes() + records.tobytes()
