@@ -14,13 +14,14 @@ from pipeline.core.mesh import Mesh
 from pipeline.errors import ExportFailed
 from pipeline.export.fea.artifacts import fea_artifacts
 from pipeline.export.fea.mesh import FeaMesh, fea_mesh, transfer_named_groups
+from pipeline.export.fea.sizing import default_element_size_mm
 from pipeline.export.preview import preview_glb
 from pipeline.ingest.loadcase import LoadCase
 from pipeline.medial.axis import MedialAxis
 from pipeline.progress import ProgressFn, guard
-from pipeline.tolerances import FEA_ELEMENT_SIZE_FRACTION, FEA_NAME_TRANSFER_SIZE_FRACTION
+from pipeline.tolerances import FEA_NAME_TRANSFER_SIZE_FRACTION
 
-__all__ = ["ExportResult", "export", "default_element_size_mm"]
+__all__ = ["ExportResult", "export"]
 
 
 @dataclass(frozen=True)
@@ -120,8 +121,3 @@ def _surface_fea(step: bytes, reconstruction: Mesh, prepared: Mesh | None, size:
                 "FEA mesh fills the prepared input mesh instead"),
                 on_step=lambda name, f: progress(name, 0.8 + 0.1 * f))
     return transfer_named_groups(step, fea, tolerance_mm=FEA_NAME_TRANSFER_SIZE_FRACTION * size)
-
-
-def default_element_size_mm(mesh: Mesh) -> float:
-    """Tet size from the part: ``FEA_ELEMENT_SIZE_FRACTION`` × bbox diagonal (mm)."""
-    return FEA_ELEMENT_SIZE_FRACTION * mesh.bbox_diagonal_mm

@@ -26,7 +26,8 @@ from pipeline.tolerances import (
     FEA_THIN_WALL_PERCENTILE,
 )
 
-__all__ = ["fea_sizing", "ray_thickness_mm", "thickness_summary", "fea_element_size"]
+__all__ = ["fea_sizing", "ray_thickness_mm", "thickness_summary", "fea_element_size",
+           "default_element_size_mm"]
 
 _MAX_PAIR_TESTS = 40_000_000
 _CHUNK = 256
@@ -85,6 +86,11 @@ def thickness_summary(thickness_mm: np.ndarray, *, source: str,
             "histogram": {"edges_mm": edges.tolist(), "counts": counts.tolist()}}
 
 
+def default_element_size_mm(mesh: Mesh) -> float:
+    """Tet size from the part alone: ``FEA_ELEMENT_SIZE_FRACTION`` × bbox diagonal (mm)."""
+    return FEA_ELEMENT_SIZE_FRACTION * mesh.bbox_diagonal_mm
+
+
 def fea_element_size(mesh: Mesh, thickness_mm: np.ndarray,
                      user_size_mm: float | None = None) -> dict[str, Any]:
     """Tet size (mm) and why: the user's, else thin wall / elements-through-wall.
@@ -94,7 +100,7 @@ def fea_element_size(mesh: Mesh, thickness_mm: np.ndarray,
     """
     if user_size_mm is not None:
         return {"element_size_mm": float(user_size_mm), "basis": "user", "warnings": []}
-    default = FEA_ELEMENT_SIZE_FRACTION * mesh.bbox_diagonal_mm
+    default = default_element_size_mm(mesh)
     t = np.asarray(thickness_mm)
     if t.size == 0:
         return {"element_size_mm": default, "basis": "bbox_diagonal",
