@@ -116,7 +116,6 @@ def _inside(crossings: np.ndarray) -> np.ndarray:
 def _remeshed(mesh: Mesh, edge_mm: float) -> Mesh:
     import pymeshlab
 
-
     ms = to_meshset(mesh)
     ms.meshing_isotropic_explicit_remeshing(iterations=6, targetlen=pymeshlab.PureValue(edge_mm),
                                             featuredeg=RESURFACE_FEATURE_DEG)

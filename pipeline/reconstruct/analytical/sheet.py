@@ -154,6 +154,7 @@ def _cut_to_outline(slab: Any, frame: Frame, outline: list[np.ndarray], depth: f
     prism = prism_of_rings(rings, frame.n * depth)
     return boolean("common", slab, prism, what="the sheet and its outline prism")
 
+
 def _simplify(ring: np.ndarray, tol: float) -> np.ndarray:
     """Douglas-Peucker on a closed ring (split at its two farthest-apart points)."""
     if len(ring) < 4:
