@@ -168,7 +168,7 @@ export class Viewer {
   }
 }
 
-/** The skeleton's colour map (pipeline/export.py skeleton_trimesh): t in [0, 1] -> CSS rgb. */
+/** The skeleton's colour map (pipeline/export/preview.py skeleton_trimesh): t in [0, 1] -> CSS rgb. */
 export function thicknessColour(t) {
   const r = t, g = 1 - Math.abs(2 * t - 1), b = 1 - t;
   return `rgb(${Math.round(255 * r)}, ${Math.round(255 * g)}, ${Math.round(255 * b)})`;

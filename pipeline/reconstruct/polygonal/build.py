@@ -6,7 +6,7 @@ pure-quad mesh whose quad size is bounded by the thin-member medial radius
 (:mod:`.quadmesh`), Catmull-Clark subdivided with the samples kept on the
 surface (:mod:`.subdivide`, :mod:`.project`), its regular regions merged into
 rectangular patches (:mod:`.layout`), one B-spline per patch
-(:mod:`.patches`), each body's shells sewn into one solid. A failed gate
+(:mod:`pipeline.kernels.bspline`), each body's shells sewn into one solid. A failed gate
 retries with quads ``REFINE_FACTOR`` smaller; every attempt is reported.
 """
 
