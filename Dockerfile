@@ -26,8 +26,8 @@ USER to2cad
 ENV TO2CAD_DATA_DIR=/data \
     NUMBA_CACHE_DIR=/home/to2cad/numba-cache \
     PYTHONUNBUFFERED=1
-# Compile the numba medial kernels into the image (20-30 s once, not per container).
-RUN cd /tmp && python -c "from pipeline.run import compile_kernels; compile_kernels()"
+# Compile the numba kernels into the image (20-30 s once, not per container).
+RUN cd /tmp && to2cad warmup
 VOLUME ["/data"]
 EXPOSE 8000
 

@@ -167,7 +167,11 @@ def medial(args: argparse.Namespace) -> int:
 
     job_params = _validated({"units": args.units, "mat_method": args.mat_method})
     data = _reading(args.input.read_bytes)
-    result = _running(lambda: medial_only(data, args.input.name, job_params.pipeline_kwargs()))
+    def run() -> Any:
+        _compile_kernels_once()
+        return medial_only(data, args.input.name, job_params.pipeline_kwargs())
+
+    result = _running(run)
     summary = json.dumps(result.summary, indent=2, allow_nan=False).encode() + b"\n"
     return _write_and_list(args.out, {"skeleton.ply": result.skeleton_ply,
                                       "medial.json": summary})
@@ -195,6 +199,7 @@ def _run_with_progress(inputs, params_kwargs: dict, *, quiet: bool,  # type: ign
     from pipeline.run import run_pipeline, run_variant
 
     params = ReconstructParams(**params_kwargs)
+    _compile_kernels_once()
     with tqdm(total=100, unit="%", disable=quiet, file=sys.stderr,
               bar_format="{desc:<12} {percentage:3.0f}%|{bar}| {elapsed}") as bar:
 
@@ -209,6 +214,13 @@ def _run_with_progress(inputs, params_kwargs: dict, *, quiet: bool,  # type: ign
         bar.set_description_str("done")
         bar.update(100.0 - bar.n)
     return output
+
+
+def _compile_kernels_once() -> None:
+    """The first run after an install compiles the numba kernels: say so before it does."""
+    from cli.warmup import ensure_kernels
+
+    ensure_kernels(lambda text: print(f"to2cad: {text}", file=sys.stderr, flush=True))
 
 
 def _write_outputs(out_dir: Path, artifacts: dict[str, bytes]) -> list[Path]:
@@ -306,21 +318,22 @@ def api(host: str, port: int, *, graceful_shutdown_s: int = API_GRACEFUL_SHUTDOW
 
 
 def _fill_numba_cache() -> None:
-    """Compile the medial kernels into numba's on-disk cache before consuming.
+    """``to2cad warmup`` in a child process before consuming: the numba kernels compiled
+    into numba's on-disk cache (or loaded from it).
 
-    A cold cache would cost the first job 20-30 s of its time limit. It runs in
-    a child process: GNU OpenMP (numba's parallel layer) used in this process
-    would make the pool's forked children abort.
+    A cold cache would cost the first job 20-30 s of its time limit. A child process:
+    GNU OpenMP (numba's parallel layer) used in this process would make the pool's
+    forked children abort.
     """
     from cli.supervisor import terminate_with_parent
 
-    code = ("from pipeline.run import compile_kernels; "
-            "print(f'{compile_kernels():.1f}')")
     # SIGTERM with the worker: killed while compiling, it would leave the compiler running
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          check=False, preexec_fn=terminate_with_parent)
+    done = subprocess.run([sys.executable, "-m", "cli.main", "warmup"], capture_output=True,
+                          text=True, check=False, preexec_fn=terminate_with_parent)
+    lines = done.stderr.strip().splitlines()
     if done.returncode == 0:
-        print(f"to2cad worker: medial kernels ready in {done.stdout.strip()} s", file=sys.stderr)
+        for line in lines:
+            print(line.replace("to2cad warmup:", "to2cad worker:", 1), file=sys.stderr)
     else:  # not fatal: jobs then compile on first use
         print(f"to2cad worker: kernel warm-up failed: {done.stderr.strip()[-300:]}",
               file=sys.stderr)

@@ -5,8 +5,9 @@ runs the API plus one embedded worker subprocess on the same broker; ``api``
 and ``worker`` are the two halves of the distributed deployment; ``medial`` runs
 ingest → prepare → medial axis only; ``variant`` re-runs reconstruct → export →
 verify from the analysis a ``reconstruct`` left in its ``--out`` folder
-(``state/``). Exit codes of ``reconstruct``, ``variant`` and ``medial``: 0 success,
-2 invalid input (one line on stderr), 1 other failures.
+(``state/``); ``warmup`` compiles the numba kernels into numba's cache. Exit codes
+of ``reconstruct``, ``variant`` and ``medial``: 0 success, 2 invalid input (one line on
+stderr), 1 other failures.
 """
 
 from __future__ import annotations
@@ -76,6 +77,8 @@ def build_parser() -> argparse.ArgumentParser:
     wrk.add_argument("--hostname", "-n", default=None, help="Celery node name")
 
     sub.add_parser("migrate", help="apply the ledger's database migrations and exit")
+    sub.add_parser("warmup", help="compile the numba kernels into numba's cache now (the "
+                                  "first run after an install does it otherwise, ~30 s)")
 
     submit.add_parser(sub)
 
@@ -106,6 +109,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return commands.worker(args.concurrency, args.loglevel, args.hostname)
     if args.command == "migrate":
         return commands.migrate()
+    if args.command == "warmup":
+        from cli.warmup import warmup
+
+        return warmup()
     if args.command == "keys":
         return commands.keys(args)
     if args.command == "submit":

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from cli import warmup
 from cli.main import build_parser, main
 from tests.integration.samples import bad_inputs, box_stl
 
@@ -28,11 +29,16 @@ def test_parser_defaults() -> None:
     assert build_parser().parse_args(["worker", "-c", "2"]).concurrency == 2
 
 
-def test_success_writes_every_artifact(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+def test_success_writes_every_artifact(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                      monkeypatch: pytest.MonkeyPatch) -> None:
     model = tmp_path / "box.stl"
     model.write_bytes(box_stl())
     out = tmp_path / "out"
+    monkeypatch.setattr(warmup, "_cache_dir", lambda: tmp_path / "cache")  # a cold install
     assert main(["reconstruct", str(model), "--out", str(out), "--quiet"]) == 0
+    # the first run says it compiles the kernels, before it does
+    assert f"to2cad: {warmup.ANNOUNCEMENT}" in capsys.readouterr().err
+    assert warmup.kernels_warm(tmp_path / "cache")
     assert {p.name for p in out.iterdir()} == EXPECTED | {"state"}
     assert {p.name for p in (out / "state").iterdir()} == {"analysis.npz", "params.json"}
     assert json.loads((out / "report.json").read_text())["valid_solid"] is True
