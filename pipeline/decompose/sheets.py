@@ -30,6 +30,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from pipeline.core.topology import boundary_loops
+from pipeline.core.unique import unique_int_rows, unique_ints
 from pipeline.errors import InvalidInput
 from pipeline.medial.axis import MedialAxis
 from pipeline.medial.classify import Label
@@ -166,7 +167,7 @@ def decompose(axis: MedialAxis) -> Decomposition:
             dropped_sheets += 1
             continue
         f = sheet_faces[comp]
-        pts = np.unique(f)
+        pts = unique_ints(f)[0]
         loops, closed = boundary_loops(f)
         kinds = tuple("junction" if neighbours_junction[lp].mean() > 0.5 else "boundary"
                       for lp in loops)
@@ -201,7 +202,7 @@ def _touches_junction(axis: MedialAxis) -> np.ndarray:
         f = axis.faces
         jf = np.any(out[f], axis=1)
         hit = np.zeros(axis.n_points, bool)
-        hit[np.unique(f[jf])] = True
+        hit[f[jf].ravel()] = True
         out = out | hit
     return out
 
@@ -242,7 +243,7 @@ def _struts(axis: MedialAxis) -> tuple[list[Strut], int]:
                        shape=(len(idx), len(idx)))
     _, comp = connected_components(graph, directed=False)
     struts, dropped = [], 0
-    for c in np.unique(comp):
+    for c in unique_ints(comp)[0]:
         members = np.flatnonzero(comp == c)
         if len(members) < MIN_STRUT_POINTS:
             dropped += 1
@@ -267,7 +268,7 @@ def _footprint_area(centers: np.ndarray, points: np.ndarray, faces: np.ndarray) 
     _, _, vt = np.linalg.svd(centers - origin, full_matrices=False)
     samples = np.r_[centers, tri.mean(axis=1)] - origin
     uv = np.floor(np.column_stack([samples @ vt[0], samples @ vt[1]]) / cell).astype(np.int64)
-    return float(len(np.unique(uv, axis=0)) * cell * cell)
+    return float(len(unique_int_rows(uv)[0]) * cell * cell)
 
 
 def _area(centers: np.ndarray, points: np.ndarray, faces: np.ndarray) -> float:

@@ -29,6 +29,7 @@ import numpy as np
 
 from pipeline.core.mesh import Mesh
 from pipeline.core.meshops import check_closed_mesh, merge_vertices, orient_outward
+from pipeline.core.unique import unique_int_rows
 from pipeline.core.voxel import HoleCut, ball_union_surfaces
 from pipeline.errors import InvalidInput, ReconstructionFailed
 from pipeline.medial.axis import MedialAxis
@@ -167,7 +168,7 @@ def _vertex_neighbours(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
     """Undirected edges (a, b) of the mesh, both directions: (sources, targets)."""
     f = mesh.faces
     edges = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    edges = np.unique(np.sort(edges, axis=1), axis=0)
+    edges = unique_int_rows(np.sort(edges, axis=1))[0]
     return (np.concatenate([edges[:, 0], edges[:, 1]]),
             np.concatenate([edges[:, 1], edges[:, 0]]))
 

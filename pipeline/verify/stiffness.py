@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from pipeline.core.unique import unique_ints
 from pipeline.errors import PipelineError
 from pipeline.export.fea.tets import tet_boundary_faces
 from pipeline.ingest.loadcase import LoadCase, Region
@@ -134,7 +135,7 @@ def compare(proposal: StaticResult, reconstruction: StaticResult,
 def _corner_mesh(nodes: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Corner nodes only, unused nodes dropped, every tet positively oriented."""
     corners = tets[:, :4]
-    used, inv = np.unique(corners, return_inverse=True)
+    used, _, inv, _ = unique_ints(corners)
     corners = inv.reshape(-1, 4)
     pts = nodes[used]
     neg = _signed_volumes(pts, corners) < 0
@@ -184,15 +185,15 @@ def _supported_components(nodes: np.ndarray, tets: np.ndarray,
     cols = tets[:, 1:].ravel()
     graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(nodes), len(nodes)))
     n_comp, label = connected_components(graph, directed=False)
-    used = np.unique(tets)
-    comps = np.unique(label[used])
-    supported = np.unique(label[fixed])
+    used = unique_ints(tets)[0]
+    comps = unique_ints(label[used])[0]
+    supported = unique_ints(label[fixed])[0]
     return np.isin(label[tets[:, 0]], supported), int(len(comps) - len(supported))
 
 
 def _subset(nodes: np.ndarray, tets: np.ndarray,
             fixed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    used, inv = np.unique(tets, return_inverse=True)
+    used, _, inv, _ = unique_ints(tets)
     return nodes[used], inv.reshape(-1, 4), fixed[used]
 
 
@@ -245,7 +246,7 @@ def _fixed_dofs(basis: Any, mesh: Any, fixed: np.ndarray) -> np.ndarray:
         edges = mesh.edges
         both = fixed[edges[0]] & fixed[edges[1]]
         dofs.append(basis.edge_dofs[:, both].ravel())
-    return np.unique(np.concatenate(dofs))
+    return unique_ints(np.concatenate(dofs))[0]
 
 
 def _global_load(basis: Any, f_nodes: np.ndarray) -> np.ndarray:

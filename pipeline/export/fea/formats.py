@@ -28,6 +28,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from pipeline.core.mesh import triangle_normals
+from pipeline.core.unique import unique_ints
 from pipeline.export.fea.tets import skin_triangles
 from pipeline.ingest.loadcase import Region
 from pipeline.kernels.gmsh import TET4, TET10, session
@@ -67,7 +68,7 @@ def fea_files(nodes: np.ndarray, tets: np.ndarray,
                  "mesh.inp": _inp(nodes, vtk_tets, groups),
                  "mesh.bdf": _bdf(nodes, vtk_tets),
                  "mesh.vtu": _vtu(nodes, vtk_tets, groups["skin"], tmp)}
-    counts = {name: {"n_triangles": int(len(tri)), "n_nodes": int(len(np.unique(tri)))}
+    counts = {name: {"n_triangles": int(len(tri)), "n_nodes": int(len(unique_ints(tri)[0]))}
               for name, tri in groups.items()}
     return files, counts
 
@@ -121,7 +122,7 @@ def _inp(nodes: np.ndarray, tets: np.ndarray, groups: dict[str, np.ndarray]) -> 
     for name, tri in groups.items():
         if len(tri) == 0:
             continue
-        _id_list(out, f"*NSET, NSET={name}", np.unique(tri) + 1)
+        _id_list(out, f"*NSET, NSET={name}", unique_ints(tri)[0] + 1)
         elem, face = _lookup_faces(face_index, tri)
         surface_lines = []
         for s in range(4):
@@ -186,7 +187,7 @@ def _vtu(nodes: np.ndarray, tets: np.ndarray, skin: np.ndarray, tmp: str) -> byt
     import meshio
 
     on_skin = np.zeros(len(nodes), dtype=np.uint8)
-    on_skin[np.unique(skin)] = 1
+    on_skin[np.asarray(skin).ravel()] = 1
     path = os.path.join(tmp, "mesh.vtu")
     meshio.Mesh(nodes, [(_cell_type(tets), tets)], point_data={"skin": on_skin}).write(
         path, file_format="vtu")

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.core.mesh import Mesh
+from pipeline.core.unique import unique_int_rows, unique_ints
 from pipeline.errors import ReconstructionFailed
 
 __all__ = ["QuadMesh", "QuadLayout", "QuadCheck", "quadriflow", "check_quads", "shells",
@@ -80,8 +81,8 @@ def euler_characteristic(n_vertices: int, faces: np.ndarray) -> int:
     """V − E + F of a polygon mesh with (m, k) faces (only referenced vertices count)."""
     k = faces.shape[1]
     edges = np.sort(np.concatenate([faces[:, [i, (i + 1) % k]] for i in range(k)]), axis=1)
-    n_edges = len(np.unique(edges, axis=0))
-    return int(len(np.unique(faces)) - n_edges + len(faces))
+    n_edges = len(unique_int_rows(edges)[0])
+    return int(len(unique_ints(faces)[0]) - n_edges + len(faces))
 
 
 def shells(mesh: Mesh) -> list[np.ndarray]:
@@ -97,7 +98,7 @@ def quadriflow(vertices: np.ndarray, faces: np.ndarray, n_quads: int, *, seed: i
     """QuadriFlow pure-quad remesh of one closed triangle shell to about ``n_quads`` quads."""
     # QuadriFlow prints nothing on this build (checked), so stdout is left alone.
     v, q = _remesh_quadriflow(vertices, faces, int(n_quads), int(seed))
-    used, inverse = np.unique(q.ravel(), return_inverse=True)
+    used, _, inverse, _ = unique_ints(q)
     v, q = v[used], inverse.reshape(-1, 4)
     if _signed_volume(v, q) < 0:
         q = q[:, ::-1].copy()
@@ -158,7 +159,7 @@ def split_triangles(vertices: np.ndarray, faces: np.ndarray) -> QuadMesh:
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     directed = np.stack([f, np.roll(f, -1, axis=1)], axis=-1).reshape(-1, 2)
-    edges, edge_of = np.unique(np.sort(directed, axis=1), axis=0, return_inverse=True)
+    edges, _, edge_of, _ = unique_int_rows(np.sort(directed, axis=1))
     edge_of = edge_of.reshape(-1, 3) + len(v)
     centre = np.arange(len(f)) + len(v) + len(edges)
     points = np.concatenate([v, v[edges].mean(axis=1), v[f].mean(axis=1)])
@@ -189,12 +190,12 @@ def check_quads(quad_mesh: QuadMesh) -> QuadCheck:
     """Edge incidence, degenerate quads, Euler characteristic and volume of a quad mesh."""
     q = quad_mesh.quads
     edges = np.sort(np.concatenate([q[:, [i, (i + 1) % 4]] for i in range(4)]), axis=1)
-    _, counts = np.unique(edges, axis=0, return_counts=True)
+    *_, counts = unique_int_rows(edges)
     degenerate = int(sum(len(set(f)) < 4 for f in q.tolist()))
     return QuadCheck(
         n_quads=len(q), n_boundary_edges=int((counts == 1).sum()),
         n_nonmanifold_edges=int((counts > 2).sum()), n_degenerate=degenerate,
-        euler=int(len(np.unique(q)) - len(counts) + len(q)),
+        euler=int(len(unique_ints(q)[0]) - len(counts) + len(q)),
         volume_mm3=_signed_volume(quad_mesh.vertices, q))
 
 

@@ -18,6 +18,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from pipeline.core.unique import unique_int_rows
+
 __all__ = ["limit_grids"]
 
 
@@ -64,7 +66,7 @@ def _subdivide(points: np.ndarray, grids: np.ndarray) -> tuple[np.ndarray, np.nd
     face_pts = points[cells].mean(axis=1)
     directed = np.stack([cells, np.roll(cells, -1, axis=1)], axis=-1).reshape(-1, 2)
     undirected = np.sort(directed, axis=1)
-    edges, edge_of = np.unique(undirected, axis=0, return_inverse=True)
+    edges, _, edge_of, _ = unique_int_rows(undirected)
     edge_of = edge_of.reshape(n_c, 4)
     # Edge point: mean of the two ends and the two adjacent face points (closed mesh).
     face_sum = np.zeros((len(edges), 3))
