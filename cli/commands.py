@@ -117,6 +117,7 @@ def reconstruct(args: argparse.Namespace) -> int:
         return _variant(args.reuse, requested, args.out, quiet=args.quiet, model=model)
     job_params = _validated(requested)
     inputs = _reading(lambda: _read_inputs(args))
+    _running(lambda: _check_model(inputs.model, inputs.model_filename))
     output = _running(lambda: _run_with_progress(inputs, job_params.pipeline_kwargs(),
                                                  quiet=args.quiet))
     state = state_files(inputs, job_params.model_dump(mode="json"), output.state)
@@ -167,6 +168,8 @@ def medial(args: argparse.Namespace) -> int:
 
     job_params = _validated({"units": args.units, "mat_method": args.mat_method})
     data = _reading(args.input.read_bytes)
+    _running(lambda: _check_model(data, args.input.name))
+
     def run() -> Any:
         _compile_kernels_once()
         return medial_only(data, args.input.name, job_params.pipeline_kwargs())
@@ -214,6 +217,15 @@ def _run_with_progress(inputs, params_kwargs: dict, *, quiet: bool,  # type: ign
         bar.set_description_str("done")
         bar.update(100.0 - bar.n)
     return output
+
+
+def _check_model(data: bytes, filename: str) -> None:
+    """An STL that cannot be read is refused before the kernels compile (numpy only);
+    the other formats are read by the pipeline's ingest."""
+    from pipeline.ingest.stl import read_stl
+
+    if Path(filename).suffix.lower() in ("", ".stl"):
+        read_stl(data)
 
 
 def _compile_kernels_once() -> None:
