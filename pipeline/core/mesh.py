@@ -134,9 +134,13 @@ def triangle_normals(triangles: np.ndarray) -> np.ndarray:
 
 
 def signed_volume(triangles: np.ndarray) -> float:
-    """Signed volume (mm^3) enclosed by (m, 3, 3) triangles; exact for closed meshes."""
+    """Signed volume (mm^3) enclosed by (m, 3, 3) triangles; exact for closed meshes.
+
+    Summed about the mean corner (reduces cancellation far from 0), compensated
+    (Neumaier), in a compiled loop (:mod:`pipeline.core.meshkernels`).
+    """
     if len(triangles) == 0:
         return 0.0
-    origin = triangles.reshape(-1, 3).mean(axis=0)  # reduces cancellation far from 0
-    a, b, c = (triangles[:, i] - origin for i in range(3))
-    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+    from pipeline.core.meshkernels import frozen, triangles_volume  # numba: loaded on use
+
+    return float(triangles_volume(frozen(triangles, np.float64).reshape(-1, 3, 3)))

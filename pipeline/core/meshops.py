@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.core.mesh import Mesh, signed_volume
+from pipeline.core.meshkernels import compact_faces, frozen, weld_cells, weld_work
 from pipeline.core.topology import edge_stats, split_bodies
 from pipeline.tolerances import MAX_HOLE_EDGES, WELD_TOLERANCE_MM
 
@@ -34,9 +35,9 @@ def weld(triangles: np.ndarray, *, tolerance_mm: float = WELD_TOLERANCE_MM) -> M
     Mesh with m faces (none dropped, even if collapsed) and the first corner of each
     cell as its vertex position; vertices in lexicographic order of their cells.
     """
-    corners = np.asarray(triangles, dtype=np.float64).reshape(-1, 3)
-    faces = np.arange(len(corners), dtype=np.int64).reshape(-1, 3)
-    return merge_vertices(corners, faces, tolerance_mm=tolerance_mm)[0]
+    corners = frozen(triangles, np.float64).reshape(-1, 3)
+    group, first = _cells(corners, tolerance_mm)
+    return Mesh(corners[first], group.reshape(-1, 3))
 
 
 def merge_vertices(vertices: np.ndarray, faces: np.ndarray, *, tolerance_mm: float,
@@ -59,36 +60,43 @@ def merge_vertices(vertices: np.ndarray, faces: np.ndarray, *, tolerance_mm: flo
     old_to_new : (n,) int64, the merged index of every input vertex, -1 where no kept
         face uses it.
     """
-    points = np.asarray(vertices, dtype=np.float64)
+    points = frozen(vertices, np.float64)
     faces = np.asarray(faces, dtype=np.int64)
     if points.ndim != 2 or points.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3:
         raise ValueError(f"need (n, 3) vertices and (m, 3) faces, got {points.shape} "
                          f"and {faces.shape}")
-    if not tolerance_mm >= 0.0 or not np.isfinite(tolerance_mm):
-        raise ValueError(f"tolerance_mm must be finite and >= 0, got {tolerance_mm}")
-    key = points if tolerance_mm == 0.0 else np.round(points / tolerance_mm).astype(np.int64)
-    order = np.lexsort(key.T[::-1])  # stable: each group's first vertex leads it
-    sorted_key = key[order]
-    starts = np.empty(len(order), dtype=bool)
-    starts[:1] = True
-    starts[1:] = np.any(sorted_key[1:] != sorted_key[:-1], axis=1)
-    group = np.empty(len(order), dtype=np.int64)
-    group[order] = np.cumsum(starts) - 1
+    group, first = _cells(points, tolerance_mm)
     merged = group[faces]
     if drop_collapsed:
         merged = merged[(merged[:, 0] != merged[:, 1]) & (merged[:, 1] != merged[:, 2])
                         & (merged[:, 0] != merged[:, 2])]
-    used = np.zeros(int(starts.sum()), dtype=bool)
-    used[merged.ravel()] = True
-    new_index = np.where(used, np.cumsum(used) - 1, -1)
-    mesh = Mesh(points[order[starts][used]], new_index[merged])
-    return mesh, new_index[group]
+    out = np.empty_like(merged)
+    used = np.empty(len(first), np.int64)
+    used = used[:compact_faces(frozen(merged, np.int64), out, used)]
+    new_index = np.full(len(first), -1, np.int64)
+    new_index[used] = np.arange(len(used))
+    return Mesh(points[first[used]], out), new_index[group]
+
+
+def _cells(points: np.ndarray, tolerance_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """(cell of each of the (n, 3) points, in lexicographic order of the cells; the first
+    point of each cell) for :func:`weld` and :func:`merge_vertices`."""
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"need (n, 3) points, got {points.shape}")
+    if not tolerance_mm >= 0.0 or not np.isfinite(tolerance_mm):
+        raise ValueError(f"tolerance_mm must be finite and >= 0, got {tolerance_mm}")
+    group, *work = weld_work(len(points))
+    return group, weld_cells(points, float(tolerance_mm), group, *work)
 
 
 def compact(vertices: np.ndarray, faces: np.ndarray) -> Mesh:
     """Mesh with only the vertices ``faces`` references, re-indexed in order."""
-    used, inverse = np.unique(faces.ravel(), return_inverse=True)
-    return Mesh(vertices[used], inverse.reshape(-1, 3))
+    faces = frozen(faces, np.int64).reshape(-1, 3)
+    if faces.size and (faces.min() < 0 or faces.max() >= len(vertices)):
+        raise IndexError("faces reference vertices that do not exist")
+    out = np.empty(faces.shape, np.int64)
+    used = np.empty(len(vertices), np.int64)
+    return Mesh(vertices[used[:compact_faces(faces, out, used)]], out)
 
 
 def repair(mesh: Mesh) -> Mesh:

@@ -6,13 +6,13 @@ modify their inputs.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
-from pipeline.core.mesh import Mesh, signed_volume
+from pipeline.core import meshkernels as kernels
+from pipeline.core.mesh import Mesh
 from pipeline.core.unique import unique_int_rows
 
 __all__ = [
@@ -21,6 +21,8 @@ __all__ = [
     "face_components",
     "boundary_loops",
     "Body",
+    "Shells",
+    "mesh_shells",
     "split_bodies",
     "point_in_closed_mesh",
 ]
@@ -51,50 +53,36 @@ class EdgeStats:
 
 def edge_stats(faces: np.ndarray) -> EdgeStats:
     """Count boundary / non-manifold / misoriented edges of (m, 3) int faces."""
-    faces = np.asarray(faces, dtype=np.int64)
-    directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    if len(directed) == 0:
+    faces = kernels.frozen(faces, np.int64)
+    if faces.ndim != 2 or faces.shape[1] != 3:
+        raise ValueError(f"need (m, 3) faces, got {faces.shape}")
+    if len(faces) == 0:
         return EdgeStats(n_edges=0, n_boundary=0, n_nonmanifold=0, n_misoriented=0)
-    # one int64 key per undirected edge and a sort: numpy 2.4's np.unique(axis=0) took
-    # 0.3-0.6 s on a 172k-face mesh, this ~0.03 s (same counts)
-    lo, hi = directed.min(axis=1), directed.max(axis=1)
-    key = lo * (int(hi.max()) + 1) + hi
-    order = np.argsort(key, kind="stable")
-    srt = key[order]
-    start = np.ones(len(srt), bool)
-    start[1:] = srt[1:] != srt[:-1]
-    starts = np.flatnonzero(start)
-    counts = np.diff(np.append(starts, len(srt)))
-    forward = (directed[:, 0] < directed[:, 1]).astype(np.int64)[order]
-    n_forward = np.add.reduceat(forward, starts)
-    manifold = counts == 2
-    return EdgeStats(
-        n_edges=int(len(starts)),
-        n_boundary=int((counts == 1).sum()),
-        n_nonmanifold=int((counts > 2).sum()),
-        n_misoriented=int((manifold & (n_forward != 1)).sum()),
-    )
+    if faces.min() < 0:
+        raise ValueError("negative vertex index in faces")
+    n_edges, n_boundary, n_nonmanifold, n_misoriented = kernels.edge_counts(
+        faces, np.empty(3 * len(faces), np.int64), np.empty(int(faces.max()) + 2, np.int64))
+    return EdgeStats(n_edges=int(n_edges), n_boundary=int(n_boundary),
+                     n_nonmanifold=int(n_nonmanifold), n_misoriented=int(n_misoriented))
 
 
 def face_components(n_vertices: int, faces: np.ndarray) -> tuple[int, np.ndarray]:
-    """Connected components through shared vertices.
+    """Connected components through shared vertices (union-find).
 
     Returns
     -------
     n_components : int
-    face_label : (m,) int64 component index per face
+    face_label : (m,) int64 component index per face, components numbered in the order
+        of their first face
     """
+    faces = kernels.frozen(faces, np.int64).reshape(-1, 3)
     if len(faces) == 0:
         return 0, np.zeros(0, dtype=np.int64)
-    rows = np.concatenate([faces[:, 0], faces[:, 1]])
-    cols = np.concatenate([faces[:, 1], faces[:, 2]])
-    graph = coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), (n_vertices,) * 2)
-    n, vertex_label = connected_components(graph, directed=False)
-    # Relabel so that only components that own faces count, ordered by first face.
-    face_label = vertex_label[faces[:, 0]]
-    _, first, dense = np.unique(face_label, return_index=True, return_inverse=True)
-    order = np.argsort(np.argsort(first))
-    return int(len(first)), order[dense].astype(np.int64)
+    if faces.min() < 0 or faces.max() >= n_vertices:
+        raise ValueError(f"faces reference vertices outside 0..{n_vertices - 1}")
+    label = np.empty(len(faces), np.int64)
+    n = kernels.face_components(faces, label, np.empty(int(n_vertices), np.int64))
+    return int(n), label
 
 
 def boundary_loops(faces: np.ndarray) -> tuple[list[np.ndarray], list[bool]]:
@@ -154,6 +142,114 @@ class Body:
     intersects_other: bool = False
 
 
+@dataclass(frozen=True, eq=False)
+class Shells:
+    """The connected shells of a mesh and how they nest: what :func:`split_bodies`
+    decides the bodies from.
+
+    ``faces[k]`` are shell k's face ids (ascending; shells in the order of their first
+    face), ``volumes_mm3[k]`` its absolute enclosed volume, ``n_faces`` the mesh's face
+    count. ``inside[k]`` are the shells that contain all three probes of shell k (the
+    centroids of its first, middle and last face; only larger shells whose box holds
+    k's are tested), largest first; ``crossing`` the pairs (k, j) where shell j holds
+    some of k's probes but not all.
+    """
+
+    faces: tuple[np.ndarray, ...]
+    volumes_mm3: np.ndarray
+    n_faces: int
+    inside: tuple[tuple[int, ...], ...]
+    crossing: frozenset[tuple[int, int]]
+
+    def bodies(self) -> list[Body]:
+        """The bodies, largest outer shell first (see :func:`split_bodies`)."""
+        return [Body(outer=self.faces[outer], cavities=tuple(self.faces[c] for c in cavities),
+                     volume_mm3=volume, intersects_other=crossing)
+                for outer, cavities, volume, crossing in self._nesting()]
+
+    def body_shells(self) -> list[tuple[int, ...]]:
+        """Per body of :meth:`bodies`, in the same order: its shells, outer first."""
+        return [(outer, *cavities) for outer, cavities, _, _ in self._nesting()]
+
+    def subset(self, shell_ids: Sequence[int]) -> Shells:
+        """The shells of the mesh made of only ``shell_ids``' faces (in their order, as
+        ``mesh.faces[sorted ids]``): what :func:`mesh_shells` of that mesh gives, without
+        casting a ray again."""
+        keep = sorted({int(k) for k in shell_ids})
+        renumber = np.zeros(self.n_faces, np.int64)
+        for k in keep:
+            renumber[self.faces[k]] = 1
+        renumber = np.cumsum(renumber) - 1
+        new = {old: i for i, old in enumerate(keep)}  # first faces keep their order
+        return Shells(
+            faces=tuple(renumber[self.faces[k]] for k in keep),
+            volumes_mm3=self.volumes_mm3[keep],
+            n_faces=int(sum(len(self.faces[k]) for k in keep)),
+            inside=tuple(tuple(new[j] for j in self.inside[k] if j in new) for k in keep),
+            crossing=frozenset((new[i], new[j]) for i, j in self.crossing
+                               if i in new and j in new))
+
+    def _nesting(self) -> list[tuple[int, tuple[int, ...], float, bool]]:
+        """(outer shell, cavity shells, volume, crosses another) per body.
+
+        A shell inside an odd number of others is a cavity of the smallest one holding
+        it; shells listed largest first (stable, so equal volumes keep shell order)."""
+        volumes = self.volumes_mm3
+        order = np.argsort(-volumes, kind="stable")
+        depth = np.array([len(c) for c in self.inside], dtype=np.int64)
+        parent = np.array([min(c, key=lambda j: volumes[j]) if c else -1
+                           for c in self.inside], dtype=np.int64)
+        crossing = np.zeros(len(volumes), dtype=bool)
+        for i, j in self.crossing:
+            crossing[i] = crossing[j] = True
+        cavities_of: dict[int, list[int]] = {}
+        for c in order:
+            if depth[c] % 2:
+                cavities_of.setdefault(int(parent[c]), []).append(int(c))
+        out = []
+        for i in order:
+            if depth[i] % 2:
+                continue
+            cavities = tuple(cavities_of.get(int(i), ()))
+            volume = volumes[i] - sum(volumes[c] for c in cavities)
+            out.append((int(i), cavities, float(volume), bool(crossing[i])))
+        return out
+
+
+def mesh_shells(mesh: Mesh) -> Shells:
+    """The connected shells of ``mesh`` (through shared vertices), their volumes and
+    nesting by ray parity (see :class:`Shells`)."""
+    vertices = kernels.frozen(mesh.vertices, np.float64)
+    faces = kernels.frozen(mesh.faces, np.int64)
+    n, label = face_components(mesh.n_vertices, faces)
+    order, start = np.empty(len(faces), np.int64), np.empty(n + 1, np.int64)
+    kernels.faces_by_label(kernels.frozen(label, np.int64), order, start)
+    shells = tuple(order[start[k]:start[k + 1]].copy() for k in range(n))
+    signed, boxes = kernels.shell_stats(vertices, faces, kernels.frozen(order, np.int64),
+                                        kernels.frozen(start, np.int64))
+    volumes = np.abs(signed)
+    inside: list[tuple[int, ...]] = []
+    crossing: set[tuple[int, int]] = set()
+    by_size = np.argsort(-volumes, kind="stable")
+    for i in range(n):
+        s = shells[i]
+        probes = vertices[faces[s[[0, len(s) // 2, len(s) - 1]]]].mean(axis=1)
+        holds = (volumes[by_size] > volumes[i]) \
+            & np.all(boxes[by_size, 0] <= boxes[i, 0], axis=1) \
+            & np.all(boxes[by_size, 1] >= boxes[i, 1], axis=1)
+        containing = []
+        for j in by_size[holds]:
+            hits = kernels.ray_parity(kernels.frozen(probes, np.float64), _RAY, vertices,
+                                      faces, shells[j])
+            if hits.all():
+                containing.append(int(j))
+            elif hits.any():
+                crossing.add((i, int(j)))
+        inside.append(tuple(containing))
+    return Shells(faces=shells, volumes_mm3=volumes, n_faces=len(faces), inside=tuple(inside),
+                  crossing=frozenset(crossing))
+
+
 def split_bodies(mesh: Mesh) -> list[Body]:
     """Group the mesh's connected shells into bodies (outer shell + cavities).
 
@@ -164,41 +260,19 @@ def split_bodies(mesh: Mesh) -> list[Body]:
     flagged ``intersects_other``). Shell orientation in the input does not
     matter: volumes are taken as absolute values. Bodies are returned largest first.
     """
-    n, label = face_components(mesh.n_vertices, mesh.faces)
-    shells = [np.flatnonzero(label == k) for k in range(n)]
-    tris = mesh.triangles
-    volumes = np.array([abs(signed_volume(tris[s])) for s in shells])
-    boxes = np.array([_bbox(tris[s]) for s in shells]).reshape(-1, 2, 3)
-    parent = np.full(n, -1)
-    depth = np.zeros(n, dtype=int)
-    crossing = np.zeros(n, dtype=bool)
-    order = np.argsort(-volumes)
-    for i in order:
-        s = shells[i]
-        probes = tris[s[[0, len(s) // 2, len(s) - 1]]].mean(axis=1)
-        containing = []
-        for j in order:
-            if j == i or volumes[j] <= volumes[i] or not (
-                np.all(boxes[j, 0] <= boxes[i, 0]) and np.all(boxes[j, 1] >= boxes[i, 1])
-            ):
-                continue
-            inside = [point_in_closed_mesh(p, tris[shells[j]]) for p in probes]
-            if all(inside):
-                containing.append(j)
-            elif any(inside):
-                crossing[i] = crossing[j] = True
-        depth[i] = len(containing)
-        if containing:
-            parent[i] = min(containing, key=lambda j: volumes[j])
-    bodies: list[Body] = []
-    for i in order:
-        if depth[i] % 2:
-            continue
-        cavities = tuple(shells[c] for c in order if parent[c] == i and depth[c] % 2)
-        vol = volumes[i] - sum(volumes[c] for c in order if parent[c] == i and depth[c] % 2)
-        bodies.append(Body(outer=shells[i], cavities=cavities, volume_mm3=float(vol),
-                           intersects_other=bool(crossing[i])))
-    return bodies
+    return mesh_shells(mesh).bodies()
+
+
+def _ray_direction() -> np.ndarray:
+    # a fixed irrational direction: avoids hitting edges of axis-aligned voxel meshes
+    direction = np.array([0.5773502691896258, 0.5773502691896258, 0.5773502691896258])
+    direction = direction + np.array([0.0123, -0.0071, 0.0])
+    direction /= np.linalg.norm(direction)
+    direction.flags.writeable = False
+    return direction
+
+
+_RAY = _ray_direction()
 
 
 def point_in_closed_mesh(point: np.ndarray, triangles: np.ndarray) -> bool:
@@ -207,24 +281,9 @@ def point_in_closed_mesh(point: np.ndarray, triangles: np.ndarray) -> bool:
     Casts a ray in a fixed irrational direction (avoids hitting edges of
     axis-aligned voxel meshes) and counts Möller–Trumbore intersections.
     """
-    direction = np.array([0.5773502691896258, 0.5773502691896258, 0.5773502691896258])
-    direction = direction + np.array([0.0123, -0.0071, 0.0])
-    direction /= np.linalg.norm(direction)
-    v0, v1, v2 = triangles[:, 0], triangles[:, 1], triangles[:, 2]
-    e1, e2 = v1 - v0, v2 - v0
-    p = np.cross(direction, e2)
-    det = np.einsum("ij,ij->i", e1, p)
-    ok = np.abs(det) > 1e-18
-    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-    s = point - v0
-    u = np.einsum("ij,ij->i", s, p) * inv
-    q = np.cross(s, e1)
-    v = (q @ direction) * inv
-    t = np.einsum("ij,ij->i", e2, q) * inv
-    hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
-    return bool(hit.sum() % 2 == 1)
-
-
-def _bbox(triangles: np.ndarray) -> np.ndarray:
-    pts = triangles.reshape(-1, 3)
-    return np.stack([pts.min(axis=0), pts.max(axis=0)])
+    corners = kernels.frozen(triangles, np.float64).reshape(-1, 3)
+    ids = np.arange(len(corners), dtype=np.int64)
+    hits = kernels.ray_parity(kernels.frozen(np.reshape(point, (1, 3)), np.float64), _RAY,
+                              corners, kernels.frozen(ids.reshape(-1, 3), np.int64),
+                              kernels.frozen(ids[:len(ids) // 3], np.int64))
+    return bool(hits[0])

@@ -13,9 +13,10 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.core.mesh import Mesh, triangle_areas
+from pipeline.core.mesh import Mesh
+from pipeline.core.meshkernels import bad_faces, frozen
 from pipeline.core.meshops import compact, weld
-from pipeline.core.topology import Body, edge_stats, split_bodies
+from pipeline.core.topology import Body, Shells, edge_stats, mesh_shells
 from pipeline.errors import InvalidInput
 from pipeline.ingest.stl import read_stl
 from pipeline.params import UNIT_TO_MM, ReconstructParams, Units
@@ -68,13 +69,16 @@ def ingest(
     triangles = load_triangles(data, filename, max_triangles=max_triangles)
     scale = UNIT_TO_MM[Units(params.units)]
     if scale != 1.0:
-        triangles = triangles * scale
+        triangles *= scale  # our own fresh array: scaled in place, not copied
     n_file = int(len(triangles))
     welded = weld(triangles)
+    del triangles  # the largest array of the stage (72 bytes a triangle)
     cleaned, n_degenerate, n_duplicate = drop_bad_faces(welded)
+    del welded
     if cleaned.n_faces == 0:
         raise InvalidInput("Every face of the mesh is degenerate.", code="degenerate_mesh")
-    bodies = split_bodies(cleaned)
+    shells = mesh_shells(cleaned)
+    bodies = shells.bodies()
     total = float(sum(b.volume_mm3 for b in bodies))
     if total <= MIN_VOLUME_MM3:
         raise InvalidInput(
@@ -84,7 +88,7 @@ def ingest(
     threshold = params.min_island_volume_fraction * total
     kept = [b for b in bodies if b.volume_mm3 >= threshold]
     dropped = [b for b in bodies if b.volume_mm3 < threshold]
-    mesh = _subset(cleaned, kept)
+    mesh, kept_shells = _subset(cleaned, shells, threshold)
     warnings = []
     if any(b.intersects_other for b in kept):
         warnings.append("some shells of the mesh cross each other (self-intersecting input); "
@@ -118,7 +122,7 @@ def ingest(
         "bbox_mm": mesh.bbox.tolist(),
         "warnings": warnings,
     }
-    kept_bodies = tuple(split_bodies(mesh))
+    kept_bodies = tuple(kept_shells.bodies())
     return IngestResult(mesh=mesh, raw_mesh=cleaned, bodies=kept_bodies, report=report)
 
 
@@ -170,25 +174,31 @@ def drop_bad_faces(mesh: Mesh) -> tuple[Mesh, int, int]:
 
     Returns (cleaned mesh with unreferenced vertices removed, n_degenerate, n_duplicate).
     Duplicates are faces over the same three vertices regardless of winding; the
-    first occurrence is kept.
+    first occurrence is kept. A mesh with nothing to remove is returned as it is.
     """
-    f = mesh.faces
-    repeated = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
-    tiny = triangle_areas(mesh.triangles) <= DEGENERATE_AREA_MM2
-    good = ~(repeated | tiny)
-    n_degenerate = int((~good).sum())
-    f = f[good]
-    _, first = np.unique(np.sort(f, axis=1), axis=0, return_index=True)
-    n_duplicate = int(len(f) - len(first))
-    f = f[np.sort(first)]
-    return compact(mesh.vertices, f), n_degenerate, n_duplicate
+    keep = np.empty(mesh.n_faces, dtype=bool)
+    n_degenerate, n_duplicate = bad_faces(
+        frozen(mesh.vertices, np.float64), frozen(mesh.faces, np.int64),
+        float(DEGENERATE_AREA_MM2), keep, np.empty(mesh.n_faces, np.int64),
+        np.empty(mesh.n_faces, np.int64), np.empty(mesh.n_vertices + 1, np.int64))
+    if n_degenerate == n_duplicate == 0:
+        used = np.zeros(mesh.n_vertices, dtype=bool)
+        used[mesh.faces.ravel()] = True
+        if used.all():
+            return mesh, 0, 0
+    return compact(mesh.vertices, mesh.faces[keep]), int(n_degenerate), int(n_duplicate)
 
 
-def _subset(mesh: Mesh, bodies: list[Body]) -> Mesh:
-    if not bodies:
-        return mesh
-    idx = np.concatenate([np.concatenate((b.outer, *b.cavities)) for b in bodies])
-    return compact(mesh.vertices, mesh.faces[np.sort(idx)])
+def _subset(mesh: Mesh, shells: Shells, threshold_mm3: float) -> tuple[Mesh, Shells]:
+    """The mesh of the bodies of at least ``threshold_mm3`` and its shells (the mesh
+    itself when every body stays, or none would)."""
+    groups = [g for g, b in zip(shells.body_shells(), shells.bodies(), strict=True)
+              if b.volume_mm3 >= threshold_mm3]
+    kept = sorted(k for g in groups for k in g)
+    if not kept or len(kept) == len(shells.faces):
+        return mesh, shells
+    idx = np.sort(np.concatenate([shells.faces[k] for k in kept]))
+    return compact(mesh.vertices, mesh.faces[idx]), shells.subset(kept)
 
 
 def _extension(filename: str) -> str:
