@@ -24,6 +24,7 @@ import numba as nb
 import numpy as np
 
 __all__ = ["frozen", "radix_argsort_rows", "sorted_groups", "weld_work", "weld_cells",
+           "gather_rows",
            "compact_faces", "bad_faces", "face_components", "faces_by_label", "shell_stats",
            "triangles_volume", "ray_parity", "edge_counts"]
 
@@ -211,12 +212,14 @@ def _cell(points, bits, i, j, tolerance):  # noqa: ANN001, ANN202
     return b ^ _LOW63 if b < 0 else b
 
 
-def weld_work(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Arrays of :func:`weld_cells` for n points: (group (n,), then work: keys, first,
-    table, sort) sized for n / 4 cells (a closed mesh's soup has ~n / 6; more grow them)."""
-    hint = n // 4 + 16
+def weld_work(n: int, n_cells: int) -> tuple[np.ndarray, ...]:
+    """Arrays of :func:`weld_cells` for n points: (group (n,) int32, then its work: keys,
+    first, table, sort) sized for ``n_cells`` cells (more grow them in the kernel)."""
+    if n >= 2**31:
+        raise ValueError(f"{n} points: more than the int32 cell numbers can count")
+    hint = max(n_cells, 0) + 2 * _BATCH
     cap = 1 << max(4, int(2 * hint - 1).bit_length())
-    return (np.empty(n, np.int64), np.empty((hint, 3), np.int64), np.empty(hint, np.int64),
+    return (np.empty(n, np.int32), np.empty((hint, 3), np.int64), np.empty(hint, np.int64),
             np.full(cap, -1, np.int32), np.empty((4, hint), np.int64))
 
 
@@ -224,18 +227,61 @@ def weld_work(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, n
 def weld_cells(points, tolerance, group, keys, first, table, work):  # noqa: ANN001, ANN201
     """Cells of (n, 3) float64 ``points`` (``rint(x / tolerance)``, or the value itself
     when ``tolerance`` is 0, -0.0 = 0.0), numbered in lexicographic order of the cells
-    into ``group`` (arrays from :func:`weld_work`). Returns each cell's first point,
-    (k,) int64 (a view of the work)."""
+    into the int32 ``group`` (arrays from :func:`weld_work`). Returns each cell's first
+    point, (k,) int64 (a view of ``first`` or of its grown copy)."""
+    n = len(points)
+    lo = k = 0
+    while True:
+        lo, k = _hash_cells(points, tolerance, group, keys, first, table, lo, k)
+        if lo >= n:
+            break
+        if k + _BATCH > len(keys):  # rare (open meshes, soups): grown out of the hot loop
+            more = np.empty((2 * len(keys), 3), np.int64)
+            more[:k] = keys[:k]
+            keys = more
+            more_first = np.empty(2 * len(first), np.int64)
+            more_first[:k] = first[:k]
+            first = more_first
+        if 2 * (k + _BATCH) > len(table):
+            table = _rehash(keys, k, 2 * len(table))
+    perm = _argsort_rows(keys[:k], work)
+    rank = keys[:k, 0]  # the cells are sorted: their columns are free
+    for r in range(k):
+        rank[perm[r]] = r
+    for i in range(n):
+        group[i] = rank[group[i]]
+    sorted_first = keys[:k, 1]
+    for r in range(k):
+        sorted_first[r] = first[perm[r]]
+    first[:k] = sorted_first
+    return first[:k]
+
+
+@nb.njit(cache=True)
+def gather_rows(points, ids, out):  # noqa: ANN001, ANN201
+    """out[r] = points[ids[r]] for (n, 3) float64 ``points`` (``points[ids]`` took 5-6x as
+    long for 655k random rows)."""
+    for r in range(len(ids)):
+        out[r, 0], out[r, 1], out[r, 2] = points[ids[r], 0], points[ids[r], 1], points[ids[r], 2]
+    return out
+
+
+@nb.njit(cache=True)
+def _hash_cells(points, tolerance, group, keys, first, table, lo, k):  # noqa: ANN001, ANN202
+    """Group the points from ``lo`` on into ``table`` / ``keys`` / ``first`` (k groups so
+    far), a batch at a time, until done or a batch might not fit; returns (where it
+    stopped, k). No array is replaced in here: the loop stays free of reference counts."""
     n = len(points)
     bits = points.view(np.int64)
     cells = np.empty((_BATCH, 3), np.int64)
     slots = np.empty(_BATCH, np.int64)
-    k = 0
-    for lo in range(0, n, _BATCH):
+    mask = np.uint64(len(table) - 1)
+    while lo < n:
+        if k + _BATCH > len(keys) or 2 * (k + _BATCH) > len(table):
+            return lo, k
         hi = min(lo + _BATCH, n)
         # cells and hashes of a batch first: the table probes below then overlap in
         # the memory system instead of each waiting for its hash
-        mask = np.uint64(len(table) - 1)
         for i in range(lo, hi):
             c0 = cells[i - lo, 0] = _cell(points, bits, i, 0, tolerance)
             c1 = cells[i - lo, 1] = _cell(points, bits, i, 1, tolerance)
@@ -246,54 +292,37 @@ def weld_cells(points, tolerance, group, keys, first, table, work):  # noqa: ANN
             s = _slot3(table, keys, c0, c1, c2, slots[i - lo])
             g = table[s]
             if g < 0:
-                if k == len(keys):
-                    more = np.empty((2 * k, 3), np.int64)
-                    more[:k] = keys
-                    keys = more
-                    more_first = np.empty(2 * k, np.int64)
-                    more_first[:k] = first
-                    first = more_first
                 keys[k, 0], keys[k, 1], keys[k, 2] = c0, c1, c2
                 first[k] = i
                 table[s] = g = k
                 k += 1
-                if 2 * k > len(table):  # slots of the batch's rest: hashed again
-                    table = _rehash(keys, k, 2 * len(table))
-                    mask = np.uint64(len(table) - 1)
-                    for r in range(i + 1 - lo, hi - lo):
-                        slots[r] = np.int64(_hash3(cells[r, 0], cells[r, 1], cells[r, 2])
-                                            & mask)
             group[i] = g
-    perm = _argsort_rows(keys[:k], work)
-    rank = keys[:k, 0]  # the cells are sorted: their first column is free
-    for r in range(k):
-        rank[perm[r]] = r
-    for i in range(n):
-        group[i] = rank[group[i]]
-    sorted_first = keys[:k, 1]
-    for r in range(k):
-        sorted_first[r] = first[perm[r]]
-    return sorted_first
+        lo = hi
+    return lo, k
 
 
 @nb.njit(cache=True)
-def compact_faces(faces, out, used):  # noqa: ANN001, ANN201
-    """Renumber (m, 3) ``faces`` into ``out`` over the vertices they use, in ascending
-    order; ``used`` is (n_vertices,) int64 work. Returns u: ``used[:u]`` are those
-    vertex ids."""
+def compact_faces(faces, keep, out, used):  # noqa: ANN001, ANN201
+    """Renumber the (m, 3) ``faces`` with ``keep`` (m,) into the int32 ``out`` (as many
+    rows as kept faces) over the vertices they use, in ascending order; ``used`` is
+    (n_vertices,) int64 work. Returns u: ``used[:u]`` are those vertex ids."""
     new = used  # marks first, then the new numbers; the ids go to its front as found
     new[:] = -1
-    flat = faces.ravel()
-    for v in flat:
-        new[v] = 0
+    for i in range(len(faces)):
+        if keep[i]:
+            for j in range(3):
+                new[faces[i, j]] = 0
     u = 0
     for v in range(len(new)):
         if new[v] == 0:
             new[v] = u
             u += 1
-    out_flat = out.ravel()
-    for i in range(len(flat)):
-        out_flat[i] = new[flat[i]]
+    r = 0
+    for i in range(len(faces)):
+        if keep[i]:
+            for j in range(3):
+                out[r, j] = new[faces[i, j]]
+            r += 1
     u = 0
     for v in range(len(new)):  # new[v] >= u for every v, so the front is free
         if new[v] >= 0:
@@ -337,7 +366,7 @@ def bad_faces(vertices, faces, area_tolerance, keep, low, order, start):  # noqa
     """Faces to keep, into the (m,) bool ``keep``: not degenerate (a repeated index or
     area <= ``area_tolerance``) and not over the vertex set of an earlier kept face.
     ``low``, ``order`` (m,) and ``start`` (n_vertices + 1,) are int64 work. Returns
-    (n_degenerate, n_duplicate)."""
+    (n_degenerate, n_duplicate, n_unused: vertices no kept face uses)."""
     n_degenerate = 0
     for i in range(len(faces)):
         a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
@@ -347,11 +376,19 @@ def bad_faces(vertices, faces, area_tolerance, keep, low, order, start):  # noqa
             low[i] = -1
         else:
             low[i] = min(a, b, c)
-    faces_by_label(low, order, start)
-    n_duplicate = 0
+    faces_by_label(low[:len(faces)], order, start)
+    n_duplicate = n_unused = 0
     for v in range(len(start) - 1):
-        n_duplicate += _first_of_each(faces, order[start[v]:start[v + 1]], keep)
-    return n_degenerate, n_duplicate
+        if start[v + 1] > start[v]:
+            n_duplicate += _first_of_each(faces, order, start[v], start[v + 1], keep)
+    used = low  # no longer needed: marks the vertices of kept faces
+    used[:len(vertices)] = 0
+    for i in range(len(faces)):
+        if keep[i]:
+            used[faces[i, 0]] = used[faces[i, 1]] = used[faces[i, 2]] = 1
+    for v in range(len(vertices)):
+        n_unused += used[v] == 0
+    return n_degenerate, n_duplicate, n_unused
 
 
 @nb.njit(cache=True, inline="always")
@@ -362,20 +399,21 @@ def _rest(faces, i):  # noqa: ANN001, ANN202
 
 
 @nb.njit(cache=True)
-def _first_of_each(faces, bucket, keep):  # noqa: ANN001, ANN202
-    """Mark the first of the faces in ``bucket`` (ascending ids sharing their smallest
+def _first_of_each(faces, order, lo, hi, keep):  # noqa: ANN001, ANN202
+    """Mark the first of the faces ``order[lo:hi]`` (ascending ids sharing their smallest
     vertex) over each vertex set; returns how many are repeats."""
     n_repeat = 0
-    if len(bucket) <= _SMALL_BUCKET:
-        for x in range(len(bucket)):
-            bx, cx = _rest(faces, bucket[x])
-            keep[bucket[x]] = True
-            for y in range(x):
-                if keep[bucket[y]] and _rest(faces, bucket[y]) == (bx, cx):
-                    keep[bucket[x]] = False
+    if hi - lo <= _SMALL_BUCKET:
+        for x in range(lo, hi):
+            bx, cx = _rest(faces, order[x])
+            keep[order[x]] = True
+            for y in range(lo, x):
+                if keep[order[y]] and _rest(faces, order[y]) == (bx, cx):
+                    keep[order[x]] = False
                     n_repeat += 1
                     break
         return n_repeat
+    bucket = order[lo:hi]
     pair = np.empty((len(bucket), 2), np.int64)
     for x in range(len(bucket)):
         pair[x, 0], pair[x, 1] = _rest(faces, bucket[x])
@@ -536,6 +574,8 @@ def ray_parity(points, direction, vertices, faces, face_ids):  # noqa: ANN001, A
         for k in range(len(points)):
             sx, sy, sz = points[k, 0] - ax, points[k, 1] - ay, points[k, 2] - az
             u = (sx * px + sy * py + sz * pz) * inv
+            if not u >= 0 or u > 1:  # most faces: the rest of the test is not needed
+                continue
             qx, qy, qz = sy * e1z - sz * e1y, sz * e1x - sx * e1z, sx * e1y - sy * e1x
             v = (qx * dx + qy * dy + qz * dz) * inv
             t = (e2x * qx + e2y * qy + e2z * qz) * inv

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.core.mesh import Mesh, signed_volume
-from pipeline.core.meshkernels import compact_faces, frozen, weld_cells, weld_work
+from pipeline.core.meshkernels import compact_faces, frozen, gather_rows, weld_cells, weld_work
 from pipeline.core.topology import edge_stats, split_bodies
 from pipeline.tolerances import MAX_HOLE_EDGES, WELD_TOLERANCE_MM
 
@@ -36,8 +36,10 @@ def weld(triangles: np.ndarray, *, tolerance_mm: float = WELD_TOLERANCE_MM) -> M
     cell as its vertex position; vertices in lexicographic order of their cells.
     """
     corners = frozen(triangles, np.float64).reshape(-1, 3)
-    group, first = _cells(corners, tolerance_mm)
-    return Mesh(corners[first], group.reshape(-1, 3))
+    # a closed mesh's soup has ~6 corners a vertex; int32 cells: Mesh makes its int64 copy
+    group, first = _cells(corners, tolerance_mm, len(corners) // 6)
+    vertices = gather_rows(corners, first, np.empty((len(first), 3)))
+    return Mesh(vertices, group.reshape(-1, 3))
 
 
 def merge_vertices(vertices: np.ndarray, faces: np.ndarray, *, tolerance_mm: float,
@@ -65,38 +67,51 @@ def merge_vertices(vertices: np.ndarray, faces: np.ndarray, *, tolerance_mm: flo
     if points.ndim != 2 or points.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3:
         raise ValueError(f"need (n, 3) vertices and (m, 3) faces, got {points.shape} "
                          f"and {faces.shape}")
-    group, first = _cells(points, tolerance_mm)
+    group, first = _cells(points, tolerance_mm, len(points))
     merged = group[faces]
     if drop_collapsed:
         merged = merged[(merged[:, 0] != merged[:, 1]) & (merged[:, 1] != merged[:, 2])
                         & (merged[:, 0] != merged[:, 2])]
-    out = np.empty_like(merged)
+    out = np.empty(merged.shape, np.int32)  # Mesh makes its int64 copy
     used = np.empty(len(first), np.int64)
-    used = used[:compact_faces(frozen(merged, np.int64), out, used)]
+    used = used[:compact_faces(frozen(merged, np.int64), frozen(np.ones(len(merged), bool),
+                                                                 np.bool_), out, used)]
     new_index = np.full(len(first), -1, np.int64)
     new_index[used] = np.arange(len(used))
     return Mesh(points[first[used]], out), new_index[group]
 
 
-def _cells(points: np.ndarray, tolerance_mm: float) -> tuple[np.ndarray, np.ndarray]:
-    """(cell of each of the (n, 3) points, in lexicographic order of the cells; the first
-    point of each cell) for :func:`weld` and :func:`merge_vertices`."""
+def _cells(points: np.ndarray, tolerance_mm: float,
+           n_cells: int) -> tuple[np.ndarray, np.ndarray]:
+    """(int32 cell of each of the (n, 3) points, in lexicographic order of the cells; the
+    first point of each cell) for :func:`weld` and :func:`merge_vertices`; ``n_cells``:
+    how many cells to expect."""
     if points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f"need (n, 3) points, got {points.shape}")
     if not tolerance_mm >= 0.0 or not np.isfinite(tolerance_mm):
         raise ValueError(f"tolerance_mm must be finite and >= 0, got {tolerance_mm}")
-    group, *work = weld_work(len(points))
+    group, *work = weld_work(len(points), n_cells)
     return group, weld_cells(points, float(tolerance_mm), group, *work)
 
 
-def compact(vertices: np.ndarray, faces: np.ndarray) -> Mesh:
-    """Mesh with only the vertices ``faces`` references, re-indexed in order."""
+def compact(vertices: np.ndarray, faces: np.ndarray, *,
+            keep: np.ndarray | None = None) -> Mesh:
+    """Mesh with only the vertices ``faces`` references, re-indexed in order.
+
+    keep : (m,) bool, the faces to keep (default all): the same as ``faces[keep]``
+        without that copy.
+    """
     faces = frozen(faces, np.int64).reshape(-1, 3)
+    mask = frozen(np.ones(len(faces), bool) if keep is None else keep, np.bool_).ravel()
+    if mask.shape != (len(faces),):
+        raise ValueError(f"keep has {mask.size} flags for {len(faces)} faces")
     if faces.size and (faces.min() < 0 or faces.max() >= len(vertices)):
         raise IndexError("faces reference vertices that do not exist")
-    out = np.empty(faces.shape, np.int64)
+    if len(vertices) >= 2**31:
+        raise ValueError(f"{len(vertices)} vertices: more than int32 indices can count")
+    out = np.empty((int(np.count_nonzero(mask)), 3), np.int32)  # Mesh makes its int64 copy
     used = np.empty(len(vertices), np.int64)
-    return Mesh(vertices[used[:compact_faces(faces, out, used)]], out)
+    return Mesh(vertices[used[:compact_faces(faces, mask, out, used)]], out)
 
 
 def repair(mesh: Mesh) -> Mesh:

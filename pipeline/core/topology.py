@@ -147,8 +147,8 @@ class Shells:
     """The connected shells of a mesh and how they nest: what :func:`split_bodies`
     decides the bodies from.
 
-    ``faces[k]`` are shell k's face ids (ascending; shells in the order of their first
-    face), ``volumes_mm3[k]`` its absolute enclosed volume, ``n_faces`` the mesh's face
+    ``faces[k]`` are shell k's face ids (read-only, ascending; shells in the order of
+    their first face), ``volumes_mm3[k]`` its absolute enclosed volume, ``n_faces`` the mesh's face
     count. ``inside[k]`` are the shells that contain all three probes of shell k (the
     centroids of its first, middle and last face; only larger shells whose box holds
     k's are tested), largest first; ``crossing`` the pairs (k, j) where shell j holds
@@ -181,8 +181,11 @@ class Shells:
             renumber[self.faces[k]] = 1
         renumber = np.cumsum(renumber) - 1
         new = {old: i for i, old in enumerate(keep)}  # first faces keep their order
+        faces = tuple(renumber[self.faces[k]] for k in keep)
+        for f in faces:
+            f.flags.writeable = False
         return Shells(
-            faces=tuple(renumber[self.faces[k]] for k in keep),
+            faces=faces,
             volumes_mm3=self.volumes_mm3[keep],
             n_faces=int(sum(len(self.faces[k]) for k in keep)),
             inside=tuple(tuple(new[j] for j in self.inside[k] if j in new) for k in keep),
@@ -224,7 +227,8 @@ def mesh_shells(mesh: Mesh) -> Shells:
     n, label = face_components(mesh.n_vertices, faces)
     order, start = np.empty(len(faces), np.int64), np.empty(n + 1, np.int64)
     kernels.faces_by_label(kernels.frozen(label, np.int64), order, start)
-    shells = tuple(order[start[k]:start[k + 1]].copy() for k in range(n))
+    order.flags.writeable = False
+    shells = tuple(order[start[k]:start[k + 1]] for k in range(n))  # read-only views
     signed, boxes = kernels.shell_stats(vertices, faces, kernels.frozen(order, np.int64),
                                         kernels.frozen(start, np.int64))
     volumes = np.abs(signed)

@@ -177,16 +177,15 @@ def drop_bad_faces(mesh: Mesh) -> tuple[Mesh, int, int]:
     first occurrence is kept. A mesh with nothing to remove is returned as it is.
     """
     keep = np.empty(mesh.n_faces, dtype=bool)
-    n_degenerate, n_duplicate = bad_faces(
+    # work: face ids by smallest vertex (and vertex marks: at least n_vertices long)
+    low = np.empty(max(mesh.n_faces, mesh.n_vertices), np.int64)
+    n_degenerate, n_duplicate, n_unused = bad_faces(
         frozen(mesh.vertices, np.float64), frozen(mesh.faces, np.int64),
-        float(DEGENERATE_AREA_MM2), keep, np.empty(mesh.n_faces, np.int64),
-        np.empty(mesh.n_faces, np.int64), np.empty(mesh.n_vertices + 1, np.int64))
-    if n_degenerate == n_duplicate == 0:
-        used = np.zeros(mesh.n_vertices, dtype=bool)
-        used[mesh.faces.ravel()] = True
-        if used.all():
-            return mesh, 0, 0
-    return compact(mesh.vertices, mesh.faces[keep]), int(n_degenerate), int(n_duplicate)
+        float(DEGENERATE_AREA_MM2), keep, low, np.empty(mesh.n_faces, np.int64),
+        np.empty(mesh.n_vertices + 1, np.int64))
+    if n_degenerate == n_duplicate == n_unused == 0:
+        return mesh, 0, 0
+    return compact(mesh.vertices, mesh.faces, keep=keep), int(n_degenerate), int(n_duplicate)
 
 
 def _subset(mesh: Mesh, shells: Shells, threshold_mm3: float) -> tuple[Mesh, Shells]:
@@ -197,8 +196,10 @@ def _subset(mesh: Mesh, shells: Shells, threshold_mm3: float) -> tuple[Mesh, She
     kept = sorted(k for g in groups for k in g)
     if not kept or len(kept) == len(shells.faces):
         return mesh, shells
-    idx = np.sort(np.concatenate([shells.faces[k] for k in kept]))
-    return compact(mesh.vertices, mesh.faces[idx]), shells.subset(kept)
+    in_kept = np.zeros(mesh.n_faces, dtype=bool)
+    for k in kept:
+        in_kept[shells.faces[k]] = True
+    return compact(mesh.vertices, mesh.faces, keep=in_kept), shells.subset(kept)
 
 
 def _extension(filename: str) -> str:
