@@ -411,7 +411,8 @@ def medial_only(data: bytes, filename: str, params_kwargs: dict[str, Any]) -> Me
 #: the Celery parent: GNU OpenMP does not survive a fork).
 def compile_kernels() -> float:
     """Run the shrinking-ball MAT, the ideal-geometry region growing, the union-of-balls
-    splat, the voxel rebuild of a tessellation and the point–triangle distance once on a
+    splat, the voxel rebuild of a tessellation, the point–triangle distance and the
+    compiled mesh core (weld, clean-up, bodies, edges, unique rows, volumes) once on a
     small sphere; returns the seconds it took."""
     import trimesh
 
@@ -436,4 +437,23 @@ def compile_kernels() -> float:
     from pipeline.core.distance import nearest_on_mesh
 
     nearest_on_mesh(vertices[:8] * 1.1, mesh)
+    from pipeline.core.mesh import signed_volume
+    from pipeline.core.meshops import merge_vertices, weld
+    from pipeline.core.topology import edge_stats, point_in_closed_mesh, split_bodies
+    from pipeline.core.unique import unique_int_rows, unique_ints
+    from pipeline.ingest.stage import drop_bad_faces
+
+    # the compiled mesh core (core/meshkernels.py): a sphere with a cavity, a repeated
+    # and a collapsed face through ingest's steps, then the other callers' entries
+    tris = mesh.triangles
+    soup = np.concatenate([tris, tris[:, ::-1] * 0.5, tris[:1, ::-1], tris[:1, [0, 0, 1]]])
+    cleaned, _, _ = drop_bad_faces(weld(soup))
+    split_bodies(cleaned)
+    edge_stats(cleaned.faces)
+    signed_volume(tris)
+    point_in_closed_mesh(np.zeros(3), tris)
+    merge_vertices(vertices, mesh.faces, tolerance_mm=0.0, drop_collapsed=True)
+    unique_ints(mesh.faces[:, 0])
+    unique_int_rows(mesh.faces)
+    unique_int_rows(np.array([[np.iinfo(np.int64).min, 0], [np.iinfo(np.int64).max, 1]]))
     return time.perf_counter() - started
