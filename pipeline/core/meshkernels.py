@@ -66,9 +66,11 @@ def _scatter(key, perm, key_to, perm_to, shift, digit, start):  # noqa: ANN001, 
 @nb.njit(cache=True)
 def _radix(key, perm, key_tmp, perm_tmp, bits):  # noqa: ANN001, ANN202
     """Stable sort of the pairs (key, perm), in place, by the low ``bits`` bits of the
-    uint64 ``key``, in digits of at most 16 bits (``*_tmp``: work arrays as long)."""
+    uint64 ``key``, in digits of at most 8 bits (``*_tmp``: work arrays as long; 8-bit
+    digits sorted 655k weld cells in 0.036 s where 16-bit ones took 0.062 s, and 6M
+    40-bit keys in 0.17 s against 0.22 s: the counts stay in L1)."""
     n = len(key)
-    n_pass = (bits + 15) // 16
+    n_pass = (bits + 7) // 8
     if n_pass == 0:
         return
     width = (bits + n_pass - 1) // n_pass
@@ -362,13 +364,20 @@ def _area(v, a, b, c):  # noqa: ANN001, ANN202
 
 
 @nb.njit(cache=True)
-def bad_faces(vertices, faces, area_tolerance, keep, low, order, start):  # noqa: ANN001, ANN201
+def bad_faces(vertices, faces, area_tolerance, keep, low, order, start, rest):  # noqa: ANN001, ANN201
     """Faces to keep, into the (m,) bool ``keep``: not degenerate (a repeated index or
     area <= ``area_tolerance``) and not over the vertex set of an earlier kept face.
-    ``low``, ``order`` (m,) and ``start`` (n_vertices + 1,) are int64 work. Returns
-    (n_degenerate, n_duplicate, n_unused: vertices no kept face uses)."""
+    Work: ``low``, ``order`` (m,), ``start`` (n_vertices + 1,),
+    ``rest`` (m, 2) int64. Returns (n_degenerate, n_duplicate, n_unused), n_unused: the
+    vertices no non-degenerate face uses (what no kept face uses when nothing is dropped).
+
+    Faces go to the bucket of their smallest vertex (counting sort) with their other
+    two vertices, sorted, beside them in ``rest``: a bucket is searched without going
+    back to ``faces``."""
+    m = len(faces)
+    used = np.zeros(len(vertices), np.bool_)
     n_degenerate = 0
-    for i in range(len(faces)):
+    for i in range(m):
         a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
         keep[i] = False
         if a == b or b == c or a == c or _area(vertices, a, b, c) <= area_tolerance:
@@ -376,18 +385,19 @@ def bad_faces(vertices, faces, area_tolerance, keep, low, order, start):  # noqa
             low[i] = -1
         else:
             low[i] = min(a, b, c)
-    faces_by_label(low[:len(faces)], order, start)
-    n_duplicate = n_unused = 0
+            used[a] = used[b] = used[c] = True
+    faces_by_label(low[:m], order, start)
+    for r in range(m - n_degenerate):
+        rest[r, 0], rest[r, 1] = _rest(faces, order[r])
+    n_duplicate = 0
     for v in range(len(start) - 1):
-        if start[v + 1] > start[v]:
-            n_duplicate += _first_of_each(faces, order, start[v], start[v + 1], keep)
-    used = low  # no longer needed: marks the vertices of kept faces
-    used[:len(vertices)] = 0
-    for i in range(len(faces)):
-        if keep[i]:
-            used[faces[i, 0]] = used[faces[i, 1]] = used[faces[i, 2]] = 1
+        if start[v + 1] - start[v] > 1:
+            n_duplicate += _first_of_each(order, rest, start[v], start[v + 1], keep)
+        elif start[v + 1] > start[v]:
+            keep[order[start[v]]] = True
+    n_unused = 0
     for v in range(len(vertices)):
-        n_unused += used[v] == 0
+        n_unused += not used[v]
     return n_degenerate, n_duplicate, n_unused
 
 
@@ -399,30 +409,27 @@ def _rest(faces, i):  # noqa: ANN001, ANN202
 
 
 @nb.njit(cache=True)
-def _first_of_each(faces, order, lo, hi, keep):  # noqa: ANN001, ANN202
+def _first_of_each(order, rest, lo, hi, keep):  # noqa: ANN001, ANN202
     """Mark the first of the faces ``order[lo:hi]`` (ascending ids sharing their smallest
-    vertex) over each vertex set; returns how many are repeats."""
+    vertex; their other two in ``rest[lo:hi]``) over each vertex set; returns how many
+    are repeats."""
     n_repeat = 0
     if hi - lo <= _SMALL_BUCKET:
         for x in range(lo, hi):
-            bx, cx = _rest(faces, order[x])
             keep[order[x]] = True
             for y in range(lo, x):
-                if keep[order[y]] and _rest(faces, order[y]) == (bx, cx):
+                if keep[order[y]] and rest[y, 0] == rest[x, 0] and rest[y, 1] == rest[x, 1]:
                     keep[order[x]] = False
                     n_repeat += 1
                     break
         return n_repeat
-    bucket = order[lo:hi]
-    pair = np.empty((len(bucket), 2), np.int64)
-    for x in range(len(bucket)):
-        pair[x, 0], pair[x, 1] = _rest(faces, bucket[x])
-    perm = _argsort_rows(pair, np.empty((4, len(bucket)), np.int64))
-    for r in range(len(bucket)):
+    pair = rest[lo:hi]
+    perm = _argsort_rows(pair, np.empty((4, hi - lo), np.int64))
+    for r in range(hi - lo):
         x = perm[r]
         repeat = r > 0 and pair[x, 0] == pair[perm[r - 1], 0] and \
             pair[x, 1] == pair[perm[r - 1], 1]
-        keep[bucket[x]] = not repeat
+        keep[order[lo + x]] = not repeat
         n_repeat += repeat
     return n_repeat
 
@@ -491,43 +498,48 @@ def shell_stats(vertices, faces, order, start):  # noqa: ANN001, ANN201
 
     One pass: summed about the shell's first corner p, then moved to the mean m with
     6 V(m) = 6 V(p) - (m - p) . sum(a'xb' + b'xc' + c'xa') (primes: about p), as the
-    triple product is linear in each corner."""
+    triple product is linear in each corner. Scalars, not small arrays, in the loop:
+    they stay in registers."""
     n = len(start) - 1
     volume = np.zeros(n)
-    box = np.empty((n, 2, 3))
+    box = np.zeros((n, 2, 3))
     for s in range(n):
-        ids = order[start[s]:start[s + 1]]
-        if len(ids) == 0:
-            box[s] = 0.0
+        if start[s + 1] == start[s]:
             continue
-        p = vertices[faces[ids[0], 0]].copy()
-        lo, hi = p.copy(), p.copy()
-        corner_sum = np.zeros(3)
-        area2 = np.zeros(3)
+        f0 = faces[order[start[s]], 0]
+        px, py, pz = vertices[f0, 0], vertices[f0, 1], vertices[f0, 2]
+        x0 = x1 = px
+        y0 = y1 = py
+        z0 = z1 = pz
+        sx = sy = sz = nx = ny = nz = 0.0
         total = comp = block = 0.0
-        for r in range(len(ids)):
-            a, b, c = faces[ids[r], 0], faces[ids[r], 1], faces[ids[r], 2]
-            for v in (a, b, c):
-                for j in range(3):
-                    x = vertices[v, j]
-                    corner_sum[j] += x - p[j]
-                    lo[j] = min(lo[j], x)
-                    hi[j] = max(hi[j], x)
-            ax, ay, az = vertices[a, 0] - p[0], vertices[a, 1] - p[1], vertices[a, 2] - p[2]
-            bx, by, bz = vertices[b, 0] - p[0], vertices[b, 1] - p[1], vertices[b, 2] - p[2]
-            cx, cy, cz = vertices[c, 0] - p[0], vertices[c, 1] - p[1], vertices[c, 2] - p[2]
+        for r in range(start[s], start[s + 1]):
+            f = order[r]
+            a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+            ux, uy, uz = vertices[a, 0], vertices[a, 1], vertices[a, 2]
+            vx, vy, vz = vertices[b, 0], vertices[b, 1], vertices[b, 2]
+            wx, wy, wz = vertices[c, 0], vertices[c, 1], vertices[c, 2]
+            x0, x1 = min(x0, ux, vx, wx), max(x1, ux, vx, wx)
+            y0, y1 = min(y0, uy, vy, wy), max(y1, uy, vy, wy)
+            z0, z1 = min(z0, uz, vz, wz), max(z1, uz, vz, wz)
+            ax, ay, az = ux - px, uy - py, uz - pz
+            bx, by, bz = vx - px, vy - py, vz - pz
+            cx, cy, cz = wx - px, wy - py, wz - pz
+            sx += ax + bx + cx
+            sy += ay + by + cy
+            sz += az + bz + cz
             block += _tet6(ax, ay, az, bx, by, bz, cx, cy, cz)
-            area2[0] += (ay * bz - az * by) + (by * cz - bz * cy) + (cy * az - cz * ay)
-            area2[1] += (az * bx - ax * bz) + (bz * cx - bx * cz) + (cz * ax - cx * az)
-            area2[2] += (ax * by - ay * bx) + (bx * cy - by * cx) + (cx * ay - cy * ax)
-            if (r + 1) % _BLOCK == 0:
+            nx += (ay * bz - az * by) + (by * cz - bz * cy) + (cy * az - cz * ay)
+            ny += (az * bx - ax * bz) + (bz * cx - bx * cz) + (cz * ax - cx * az)
+            nz += (ax * by - ay * bx) + (bx * cy - by * cx) + (cx * ay - cy * ax)
+            if (r - start[s] + 1) % _BLOCK == 0:
                 total, comp = _add(total, comp, block)
                 block = 0.0
         total, comp = _add(total, comp, block)
-        shift = corner_sum / (3 * len(ids))
-        volume[s] = (total + comp - (shift[0] * area2[0] + shift[1] * area2[1]
-                                     + shift[2] * area2[2])) / 6.0
-        box[s, 0], box[s, 1] = lo, hi
+        k = 3 * (start[s + 1] - start[s])
+        volume[s] = (total + comp - (sx / k * nx + sy / k * ny + sz / k * nz)) / 6.0
+        box[s, 0, 0], box[s, 0, 1], box[s, 0, 2] = x0, y0, z0
+        box[s, 1, 0], box[s, 1, 1], box[s, 1, 2] = x1, y1, z1
     return volume, box
 
 

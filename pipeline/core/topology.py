@@ -148,8 +148,9 @@ class Shells:
     decides the bodies from.
 
     ``faces[k]`` are shell k's face ids (read-only, ascending; shells in the order of
-    their first face), ``volumes_mm3[k]`` its absolute enclosed volume, ``n_faces`` the mesh's face
-    count. ``inside[k]`` are the shells that contain all three probes of shell k (the
+    their first face), ``volumes_mm3[k]`` its absolute enclosed volume (about the mean
+    of its corners, as ``signed_volume``), ``n_faces`` the mesh's face count.
+    ``inside[k]`` are the shells that contain all three probes of shell k (the
     centroids of its first, middle and last face; only larger shells whose box holds
     k's are tested), largest first; ``crossing`` the pairs (k, j) where shell j holds
     some of k's probes but not all.
@@ -182,11 +183,12 @@ class Shells:
         renumber = np.cumsum(renumber) - 1
         new = {old: i for i, old in enumerate(keep)}  # first faces keep their order
         faces = tuple(renumber[self.faces[k]] for k in keep)
-        for f in faces:
-            f.flags.writeable = False
+        volumes = self.volumes_mm3[keep]
+        for array in (*faces, volumes):
+            array.flags.writeable = False
         return Shells(
             faces=faces,
-            volumes_mm3=self.volumes_mm3[keep],
+            volumes_mm3=volumes,
             n_faces=int(sum(len(self.faces[k]) for k in keep)),
             inside=tuple(tuple(new[j] for j in self.inside[k] if j in new) for k in keep),
             crossing=frozenset((new[i], new[j]) for i, j in self.crossing
@@ -232,6 +234,7 @@ def mesh_shells(mesh: Mesh) -> Shells:
     signed, boxes = kernels.shell_stats(vertices, faces, kernels.frozen(order, np.int64),
                                         kernels.frozen(start, np.int64))
     volumes = np.abs(signed)
+    volumes.flags.writeable = False
     inside: list[tuple[int, ...]] = []
     crossing: set[tuple[int, int]] = set()
     by_size = np.argsort(-volumes, kind="stable")

@@ -176,13 +176,12 @@ def drop_bad_faces(mesh: Mesh) -> tuple[Mesh, int, int]:
     Duplicates are faces over the same three vertices regardless of winding; the
     first occurrence is kept. A mesh with nothing to remove is returned as it is.
     """
-    keep = np.empty(mesh.n_faces, dtype=bool)
-    # work: face ids by smallest vertex (and vertex marks: at least n_vertices long)
-    low = np.empty(max(mesh.n_faces, mesh.n_vertices), np.int64)
+    m = mesh.n_faces
+    keep = np.empty(m, dtype=bool)
     n_degenerate, n_duplicate, n_unused = bad_faces(
         frozen(mesh.vertices, np.float64), frozen(mesh.faces, np.int64),
-        float(DEGENERATE_AREA_MM2), keep, low, np.empty(mesh.n_faces, np.int64),
-        np.empty(mesh.n_vertices + 1, np.int64))
+        float(DEGENERATE_AREA_MM2), keep, np.empty(m, np.int64), np.empty(m, np.int64),
+        np.empty(mesh.n_vertices + 1, np.int64), np.empty((m, 2), np.int64))
     if n_degenerate == n_duplicate == n_unused == 0:
         return mesh, 0, 0
     return compact(mesh.vertices, mesh.faces, keep=keep), int(n_degenerate), int(n_duplicate)

@@ -188,6 +188,13 @@ def test_edge_stats_and_components_match_the_reference(name: str) -> None:
     np.testing.assert_array_equal(label, label_ref)
 
 
+def test_edge_stats_and_components_refuse_indices_out_of_range() -> None:
+    with pytest.raises(ValueError):
+        edge_stats(np.array([[0, 1, -1]]))
+    with pytest.raises(ValueError):
+        face_components(3, np.array([[0, 1, 3]]))
+
+
 def test_components_of_random_face_subsets_match_the_reference() -> None:
     rng = np.random.default_rng(11)
     faces = _sphere(2).faces
@@ -226,6 +233,7 @@ def test_shells_of_a_subset_are_the_shells_of_the_subset_mesh() -> None:
     mesh = weld(np.concatenate([SOUPS["nested"], SOUPS["crossing"] + 100.0]))
     shells = mesh_shells(mesh)
     assert len(shells.faces) == 7
+    assert not any(f.flags.writeable for f in (*shells.faces, shells.volumes_mm3))
     for keep in ([0, 1], [2, 3], [0, 1, 4, 5], [1, 2, 3, 6], [4], [0, 2, 5, 6]):
         idx = np.sort(np.concatenate([shells.faces[k] for k in keep]))
         alone = mesh_shells(compact(mesh.vertices, mesh.faces[idx]))

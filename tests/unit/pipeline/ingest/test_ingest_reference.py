@@ -12,6 +12,7 @@ import pytest
 from pipeline_shapes import box_triangles, to_binary_stl
 
 from pipeline.core.mesh import Mesh
+from pipeline.core.meshops import compact
 from pipeline.errors import InvalidInput
 from pipeline.ingest.stage import drop_bad_faces, ingest
 from pipeline.ingest.stl import read_stl
@@ -23,11 +24,13 @@ CORPUS = ("sktopt_steering_knuckle.stl", "otopo_motor_mount_3boss.stl",
 
 
 def _fan(n: int = 80) -> np.ndarray:
-    """n triangles around the origin (one vertex shared by all: a bucket too big to
-    search pairwise), then every other one again, reversed."""
+    """A cone of n triangles whose apex comes first in weld's vertex order (so one
+    bucket holds all: too many to search pairwise), then every other one again,
+    reversed."""
     angle = np.linspace(0.0, 2 * np.pi, n + 1)
-    rim = np.stack([np.cos(angle), np.sin(angle), np.zeros_like(angle)], axis=1)
-    fan = np.stack([np.zeros((n, 3)), rim[:-1], rim[1:]], axis=1)
+    rim = np.stack([np.zeros_like(angle), np.cos(angle), np.sin(angle)], axis=1)
+    apex = np.tile([-2.0, 0.0, 0.0], (n, 1))
+    fan = np.stack([apex, rim[:-1], rim[1:]], axis=1)
     return np.concatenate([fan, fan[::2, ::-1]])
 
 
@@ -77,6 +80,15 @@ def test_drop_bad_faces_gives_the_reference_mesh_and_counts(name: str) -> None:
         assert n_duplicate == 40
     elif name.startswith("dirty"):
         assert n_degenerate >= 10 and n_duplicate >= 20
+
+
+def test_compact_of_kept_faces_is_compact_of_those_faces() -> None:
+    welded = ref.weld(CASES["dirty_islands"])
+    keep = np.random.default_rng(4).random(welded.n_faces) < 0.3
+    _same_mesh(compact(welded.vertices, welded.faces, keep=keep),
+               ref.compact(welded.vertices, welded.faces[keep]))
+    with pytest.raises(ValueError):
+        compact(welded.vertices, welded.faces, keep=keep[:-1])
 
 
 def test_a_clean_mesh_comes_back_as_it_is() -> None:
