@@ -10,7 +10,8 @@ per-shell volumes and boxes, and ray parity (Möller & Trumbore 1997).
 Why: numpy 2.4's ``argsort`` (behind ``np.unique``) measured 0.16 s on 655k int64 and
 6.4 s on 12M on the 2-core box, where these are linear. Arrays as large as the input
 are allocated by the callers with numpy and passed in: numpy asks for huge pages, a
-numba allocation faults in 4 KiB pages (~0.6 ms/MB more on the box).
+numba allocation faults in 4 KiB pages (first touch ~1.1 ms/MB on the box, numpy's
+~0.25 ms/MB).
 
 The wrappers in ``mesh``, ``unique``, ``meshops`` and ``topology`` validate their input
 and pass it as C-contiguous int64 / float64 arrays made read-only with :func:`frozen`
@@ -24,9 +25,8 @@ import numba as nb
 import numpy as np
 
 __all__ = ["frozen", "radix_argsort_rows", "sorted_groups", "weld_work", "weld_cells",
-           "gather_rows",
-           "compact_faces", "bad_faces", "face_components", "faces_by_label", "shell_stats",
-           "triangles_volume", "ray_parity", "edge_counts"]
+           "gather_rows", "compact_faces", "bad_faces", "face_components", "faces_by_label",
+           "shell_stats", "triangles_volume", "ray_parity", "edge_counts"]
 
 _M1 = np.uint64(0xFF51AFD7ED558CCD)
 _M2 = np.uint64(0xC4CEB9FE1A85EC53)
@@ -367,9 +367,9 @@ def _area(v, a, b, c):  # noqa: ANN001, ANN202
 def bad_faces(vertices, faces, area_tolerance, keep, low, order, start, rest):  # noqa: ANN001, ANN201
     """Faces to keep, into the (m,) bool ``keep``: not degenerate (a repeated index or
     area <= ``area_tolerance``) and not over the vertex set of an earlier kept face.
-    Work: ``low``, ``order`` (m,), ``start`` (n_vertices + 1,),
-    ``rest`` (m, 2) int64. Returns (n_degenerate, n_duplicate, n_unused), n_unused: the
-    vertices no non-degenerate face uses (what no kept face uses when nothing is dropped).
+    Work: ``low``, ``order`` (m,), ``start`` (n_vertices + 1,), ``rest`` (m, 2) int64.
+    Returns (n_degenerate, n_duplicate, n_unused), n_unused: the vertices no
+    non-degenerate face uses (what no kept face uses when nothing is dropped).
 
     Faces go to the bucket of their smallest vertex (counting sort) with their other
     two vertices, sorted, beside them in ``rest``: a bucket is searched without going
@@ -498,8 +498,7 @@ def shell_stats(vertices, faces, order, start):  # noqa: ANN001, ANN201
 
     One pass: summed about the shell's first corner p, then moved to the mean m with
     6 V(m) = 6 V(p) - (m - p) . sum(a'xb' + b'xc' + c'xa') (primes: about p), as the
-    triple product is linear in each corner. Scalars, not small arrays, in the loop:
-    they stay in registers."""
+    triple product is linear in each corner."""
     n = len(start) - 1
     volume = np.zeros(n)
     box = np.zeros((n, 2, 3))
