@@ -196,3 +196,21 @@ MAX_FIT_FACES: int = 40_000
 #: Vertices of the MAT surface closer than this (mm, per coordinate) are copies of one point
 #: (the surface is split at sharp edges); polygonal merges them before quad meshing.
 SPLIT_COPY_TOLERANCE_MM: float = 1e-9
+
+# --- MAT input remesh of large facets (pipeline/medial/remesh.py, issue #19) ----------------
+#: Isotropic remeshing iterations at the target edge (one pass of split/collapse/flip/relax
+#: each; the remesher splits a long edge once per pass).
+MAT_REMESH_ITERATIONS: int = 4
+#: Inputs whose longest edge needs more than this many halvings to reach 4/3 target are
+#: "large facets" (a CAD tessellation): short edges collapsed, then coarse-to-fine remeshing.
+MAT_LARGE_FACET_SPLITS: int = 2
+#: Large facets: at most this many coarser stages (target × 2, × 4, × 8), each projected
+#: back onto the input surface; the first one iterates until its long edges are split.
+MAT_COARSE_LEVELS: int = 3
+#: Large facets: remeshing iterations of each later coarse stage, and of the final one.
+MAT_STAGE_ITERATIONS: int = 2
+MAT_FINAL_STAGE_ITERATIONS: int = 3
+#: Large facets: edges shorter than this × target are collapsed before remeshing.
+MAT_COLLAPSE_EDGE_FRACTION: float = 0.25
+#: Large facets: a collapse may turn no remaining face by more than this (degrees).
+MAT_COLLAPSE_MAX_TURN_DEG: float = 10.0

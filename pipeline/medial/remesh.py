@@ -10,7 +10,16 @@ edges.
    size when the input is a voxel/element surface), bounded below by
    ``bbox diagonal / MAT_MAX_EDGES_PER_DIAG`` … and by the vertex budget
    ``MAT_MAX_VERTICES``; pymeshlab's isotropic explicit remeshing (Hoppe-style
-   split/collapse/flip/relax, feature edges above ``MAT_SHARP_EDGE_DEG`` kept).
+   split/collapse/flip/relax, feature edges above ``MAT_SHARP_EDGE_DEG`` kept),
+   ``MAT_REMESH_ITERATIONS`` passes.
+   *Large facets* (a CAD tessellation: edges needing more than
+   ``MAT_LARGE_FACET_SPLITS`` halvings, which the remesher makes one per pass): the
+   slivers' short edges are collapsed first (:mod:`pipeline.medial.collapse`), then
+   the remesh runs coarse to fine — targets ``2^k × target`` for k = K … 0
+   (K ≤ ``MAT_COARSE_LEVELS``), each stage's vertices projected back onto the
+   collapsed input — so the passes that split the long edges run on a small mesh and the
+   work is bounded by the vertex budget, not by the facets' size. (The midpoint
+   subdivision this replaces made 192k faces of a 1,276-triangle box first.)
 2. *Taubin λ|μ smoothing* (Taubin 1995) with a bounded step count from the
    element size: a voxel staircase (most face normals axis-aligned, element
    size ≈ target edge) gets ``ceil(TAUBIN_STEPS_PER_VOXEL · (voxel/edge)²)``
@@ -28,6 +37,7 @@ volume change (%).
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -36,10 +46,18 @@ import numpy as np
 from pipeline.core.mesh import Mesh
 from pipeline.core.meshops import from_meshset, surface_deviation, to_meshset
 from pipeline.errors import InvalidInput
+from pipeline.medial.collapse import collapse_short_edges
 from pipeline.tolerances import (
+    MAT_COARSE_LEVELS,
+    MAT_COLLAPSE_EDGE_FRACTION,
+    MAT_COLLAPSE_MAX_TURN_DEG,
+    MAT_FINAL_STAGE_ITERATIONS,
+    MAT_LARGE_FACET_SPLITS,
     MAT_MAX_EDGES_PER_DIAG,
     MAT_MAX_VERTICES,
+    MAT_REMESH_ITERATIONS,
     MAT_SHARP_EDGE_DEG,
+    MAT_STAGE_ITERATIONS,
     TAUBIN_MAX_STEPS,
     TAUBIN_MIN_STEPS,
     TAUBIN_STEPS_PER_VOXEL,
@@ -74,21 +92,39 @@ def remesh_for_mat(mesh: Mesh, *, max_vertices: int = MAT_MAX_VERTICES,
         ratio = edge_in / target
         steps = min(TAUBIN_MAX_STEPS, max(TAUBIN_MIN_STEPS,
                                           math.ceil(TAUBIN_STEPS_PER_VOXEL * ratio**2)))
-    smoothed = _remesh_smooth(mesh, target, steps)
+    seconds: dict[str, float] = {}
+    clock = time.perf_counter()
+    stages = remesh_stages(float(mesh.edge_lengths.max()), target)
+    reference, n_collapsed = mesh, 0
+    if len(stages) > 1:
+        reference, n_collapsed = collapse_short_edges(
+            mesh, MAT_COLLAPSE_EDGE_FRACTION * target, sharp_deg=MAT_SHARP_EDGE_DEG,
+            max_turn_deg=MAT_COLLAPSE_MAX_TURN_DEG)
+        clock = _lap(seconds, "collapse", clock)
+    ms = _remesh(reference, stages)
+    clock = _lap(seconds, "remesh", clock)
+    ms.apply_coord_taubin_smoothing(lambda_=0.5, mu=-0.53, stepsmoothnum=int(steps))
+    smoothed = from_meshset(ms)
+    clock = _lap(seconds, "smooth", clock)
     points, faces, normals = split_normals(smoothed, MAT_SHARP_EDGE_DEG)
     out = Mesh(points, faces)
+    clock = _lap(seconds, "normals", clock)
     volume_in = abs(mesh.volume_mm3)
     report = {
         "target_edge_mm": target,
         "input_median_edge_mm": edge_in,
         "voxel_staircase": staircase,
         "taubin_steps": steps,
+        "stages": [{"target_edge_mm": t, "iterations": n} for t, n in stages],
+        "n_collapsed_edges": n_collapsed,
         "n_vertices": out.n_vertices,
         "n_faces": out.n_faces,
         "surface_deviation_mm": surface_deviation(smoothed, mesh),
         "volume_change_pct": 100.0 * (abs(smoothed.volume_mm3) - volume_in) / volume_in
         if volume_in else 0.0,
     }
+    _lap(seconds, "report", clock)
+    report["seconds"] = seconds
     return MatInput(mesh=out, normals=normals, report=report)
 
 
@@ -118,17 +154,63 @@ def split_normals(mesh: Mesh, sharp_deg: float) -> tuple[np.ndarray, np.ndarray,
     return np.array(split.vertices), np.array(split.faces, dtype=np.int64), normals
 
 
-def _remesh_smooth(mesh: Mesh, target: float, steps: int) -> Mesh:
+def remesh_stages(longest_edge_mm: float, target: float) -> list[tuple[float, int]]:
+    """(target edge mm, iterations) of each remeshing stage, coarse to fine.
+
+    One stage of ``MAT_REMESH_ITERATIONS`` when the longest edge reaches 4/3 target in
+    ``MAT_LARGE_FACET_SPLITS`` halvings; otherwise up to ``MAT_COARSE_LEVELS`` coarser
+    stages first, the first one with enough passes to split its long edges."""
+    splits = math.ceil(math.log2(max(longest_edge_mm / (4.0 / 3.0 * target), 1.0)))
+    if splits <= MAT_LARGE_FACET_SPLITS:
+        return [(target, MAT_REMESH_ITERATIONS)]
+    levels = min(MAT_COARSE_LEVELS, splits - MAT_LARGE_FACET_SPLITS)
+    first = splits - levels + 1
+    return ([(target * 2.0**levels, first)]
+            + [(target * 2.0**k, MAT_STAGE_ITERATIONS) for k in range(levels - 1, 0, -1)]
+            + [(target, MAT_FINAL_STAGE_ITERATIONS)])
+
+
+def _remesh(reference: Mesh, stages: list[tuple[float, int]]):  # noqa: ANN202 - pymeshlab
+    """A MeshSet whose current mesh is ``reference`` remeshed through ``stages``; after
+    each stage of several, its vertices are moved to their closest point on ``reference``
+    (the remesher reprojects onto its own input, which a coarse stage has flattened).
+
+    No surface-distance check (``checksurfdist``): on the corpus it changed a handful of
+    vertices in 6 of 10 cases and took 30-60 % of the remesh time."""
     import pymeshlab
 
-    ms = to_meshset(mesh)
-    longest = float(mesh.edge_lengths.max())
-    if longest > 3.0 * target:  # a few huge facets: the remesher alone would not get there
-        ms.meshing_surface_subdivision_midpoint(
-            iterations=min(10, math.ceil(math.log2(longest / target)) + 1),
-            threshold=pymeshlab.PureValue(2.0 * target))
-    ms.meshing_isotropic_explicit_remeshing(iterations=4, targetlen=pymeshlab.PureValue(target),
-                                            featuredeg=MAT_SHARP_EDGE_DEG)
-    ms.apply_coord_taubin_smoothing(lambda_=0.5, mu=-0.53, stepsmoothnum=int(steps))
-    return from_meshset(ms)
+    ms = to_meshset(reference)
+    if len(stages) > 1:
+        ms.add_mesh(ms.current_mesh())  # mesh 0 stays the reference, mesh 1 is remeshed
+    for target, iterations in stages:
+        ms.set_current_mesh(ms.mesh_number() - 1)
+        ms.meshing_isotropic_explicit_remeshing(iterations=iterations,
+                                                targetlen=pymeshlab.PureValue(target),
+                                                featuredeg=MAT_SHARP_EDGE_DEG,
+                                                checksurfdist=False)
+        if len(stages) > 1:
+            ms.transfer_attributes_per_vertex(sourcemesh=0, targetmesh=1, geomtransfer=True,
+                                              colortransfer=False,
+                                              upperbound=pymeshlab.PureValue(4.0 * target))
+    _restore_surface_check()
+    return ms
 
+
+def _restore_surface_check() -> None:
+    """pymeshlab keeps the value a call passed for a filter parameter as that filter's
+    default for the rest of the process (pymeshlab 2025.7); other rooms call the
+    remesher without ``checksurfdist`` (export/fea/resurface.py), so its default (True) is
+    passed once more, on a tetrahedron."""
+    import pymeshlab
+
+    tetra = pymeshlab.MeshSet()
+    tetra.add_mesh(pymeshlab.Mesh(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]]),
+                                  np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
+                                           dtype=np.int32)))
+    tetra.meshing_isotropic_explicit_remeshing(iterations=1, checksurfdist=True)
+
+
+def _lap(seconds: dict[str, float], name: str, since: float) -> float:
+    now = time.perf_counter()
+    seconds[name] = now - since
+    return now
