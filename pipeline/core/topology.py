@@ -235,26 +235,39 @@ def mesh_shells(mesh: Mesh) -> Shells:
                                         kernels.frozen(start, np.int64))
     volumes = np.abs(signed)
     volumes.flags.writeable = False
-    inside: list[tuple[int, ...]] = []
-    crossing: set[tuple[int, int]] = set()
+    inside, crossing = _nesting_tests(vertices, faces, shells, volumes, boxes)
+    return Shells(faces=shells, volumes_mm3=volumes, n_faces=len(faces), inside=inside,
+                  crossing=crossing)
+
+
+def _nesting_tests(vertices: np.ndarray, faces: np.ndarray, shells: tuple[np.ndarray, ...],
+                   volumes: np.ndarray, boxes: np.ndarray,
+                   ) -> tuple[tuple[tuple[int, ...], ...], frozenset[tuple[int, int]]]:
+    """(:attr:`Shells.inside`, :attr:`Shells.crossing`): the three probes of each shell
+    against every larger shell whose box holds its box, all the probes cast against a
+    shell in one pass over its faces."""
     by_size = np.argsort(-volumes, kind="stable")
-    for i in range(n):
-        s = shells[i]
-        probes = vertices[faces[s[[0, len(s) // 2, len(s) - 1]]]].mean(axis=1)
+    probes = np.empty((len(shells), 3, 3))
+    candidates: list[list[int]] = []  # per shell: the shells that may hold it, largest first
+    tested: dict[int, list[int]] = {}  # shell j -> the shells whose probes it is cast for
+    for i, s in enumerate(shells):
+        probes[i] = vertices[faces[s[[0, len(s) // 2, len(s) - 1]]]].mean(axis=1)
         holds = (volumes[by_size] > volumes[i]) \
             & np.all(boxes[by_size, 0] <= boxes[i, 0], axis=1) \
             & np.all(boxes[by_size, 1] >= boxes[i, 1], axis=1)
-        containing = []
-        for j in by_size[holds]:
-            hits = kernels.ray_parity(kernels.frozen(probes, np.float64), _RAY, vertices,
-                                      faces, shells[j])
-            if hits.all():
-                containing.append(int(j))
-            elif hits.any():
-                crossing.add((i, int(j)))
-        inside.append(tuple(containing))
-    return Shells(faces=shells, volumes_mm3=volumes, n_faces=len(faces), inside=tuple(inside),
-                  crossing=frozenset(crossing))
+        candidates.append([int(j) for j in by_size[holds]])
+        for j in candidates[i]:
+            tested.setdefault(j, []).append(i)
+    hits_of: dict[tuple[int, int], np.ndarray] = {}
+    for j, of in tested.items():
+        hits = kernels.ray_parity(kernels.frozen(probes[of].reshape(-1, 3), np.float64), _RAY,
+                                  vertices, faces, shells[j]).reshape(-1, 3)
+        hits_of.update(((i, j), h) for i, h in zip(of, hits, strict=True))
+    inside = tuple(tuple(j for j in candidates[i] if hits_of[i, j].all())
+                   for i in range(len(shells)))
+    crossing = frozenset((i, j) for i in range(len(shells)) for j in candidates[i]
+                         if hits_of[i, j].any() and not hits_of[i, j].all())
+    return inside, crossing
 
 
 def split_bodies(mesh: Mesh) -> list[Body]:
