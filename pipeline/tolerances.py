@@ -207,9 +207,13 @@ MAT_LARGE_FACET_SPLITS: int = 2
 #: Large facets: at most this many coarser stages (target × 2, × 4, × 8), each projected
 #: back onto the input surface; the first one iterates until its long edges are split.
 MAT_COARSE_LEVELS: int = 3
-#: Large facets: remeshing iterations of each later coarse stage, and of the final one.
+#: Large facets: remeshing iterations of each later stage, the final one included (3 at
+#: the final stage: same MAT radii on the box with a hole, +0.3-0.5 s).
 MAT_STAGE_ITERATIONS: int = 2
-MAT_FINAL_STAGE_ITERATIONS: int = 3
+#: Large facets: coarse stage k targets 2^k × this × target. The final stage halves their
+#: edges; at 1.0 its median edge came out 5 % above target (box with a hole: 0.767 mm for
+#: 0.728, 7 % fewer samples than the old remesh), at 0.95 at 1.5 % (0.739 mm).
+MAT_COARSE_STAGE_SCALE: float = 0.95
 #: Large facets: edges shorter than this × target are collapsed before remeshing.
 MAT_COLLAPSE_EDGE_FRACTION: float = 0.25
 #: Large facets: a collapse may turn no remaining face by more than this (degrees).

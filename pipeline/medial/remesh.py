@@ -49,9 +49,9 @@ from pipeline.errors import InvalidInput
 from pipeline.medial.collapse import collapse_short_edges
 from pipeline.tolerances import (
     MAT_COARSE_LEVELS,
+    MAT_COARSE_STAGE_SCALE,
     MAT_COLLAPSE_EDGE_FRACTION,
     MAT_COLLAPSE_MAX_TURN_DEG,
-    MAT_FINAL_STAGE_ITERATIONS,
     MAT_LARGE_FACET_SPLITS,
     MAT_MAX_EDGES_PER_DIAG,
     MAT_MAX_VERTICES,
@@ -159,15 +159,16 @@ def remesh_stages(longest_edge_mm: float, target: float) -> list[tuple[float, in
 
     One stage of ``MAT_REMESH_ITERATIONS`` when the longest edge reaches 4/3 target in
     ``MAT_LARGE_FACET_SPLITS`` halvings; otherwise up to ``MAT_COARSE_LEVELS`` coarser
-    stages first, the first one with enough passes to split its long edges."""
+    stages (``2^k × MAT_COARSE_STAGE_SCALE × target``) first, the first one with enough
+    passes to split its long edges."""
     splits = math.ceil(math.log2(max(longest_edge_mm / (4.0 / 3.0 * target), 1.0)))
     if splits <= MAT_LARGE_FACET_SPLITS:
         return [(target, MAT_REMESH_ITERATIONS)]
     levels = min(MAT_COARSE_LEVELS, splits - MAT_LARGE_FACET_SPLITS)
     first = splits - levels + 1
-    return ([(target * 2.0**levels, first)]
-            + [(target * 2.0**k, MAT_STAGE_ITERATIONS) for k in range(levels - 1, 0, -1)]
-            + [(target, MAT_FINAL_STAGE_ITERATIONS)])
+    coarse = [target * 2.0**k * MAT_COARSE_STAGE_SCALE for k in range(levels, 0, -1)]
+    return ([(coarse[0], first)] + [(t, MAT_STAGE_ITERATIONS) for t in coarse[1:]]
+            + [(target, MAT_STAGE_ITERATIONS)])
 
 
 def _remesh(reference: Mesh, stages: list[tuple[float, int]]):  # noqa: ANN202 - pymeshlab

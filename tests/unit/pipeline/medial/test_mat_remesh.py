@@ -27,6 +27,7 @@ from pipeline.medial.compute import medial_axis
 from pipeline.medial.remesh import remesh_for_mat, remesh_stages
 from pipeline.tolerances import (
     MAT_COARSE_LEVELS,
+    MAT_COARSE_STAGE_SCALE,
     MAT_MAX_VERTICES,
     MAT_REMESH_ITERATIONS,
     MAT_SHARP_EDGE_DEG,
@@ -145,7 +146,10 @@ def test_remesh_stages_split_long_edges_on_the_coarse_levels():
         # the first stage's passes halve its long edges down to 4/3 of its target
         assert longest / 2**first <= 4.0 / 3.0 * coarse
         assert [t for t, _ in stages] == sorted((t for t, _ in stages), reverse=True)
-        assert all(math.log2(t) == round(math.log2(t)) for t, _ in stages)
+        # each coarse stage halves to the next one
+        scaled = [t / MAT_COARSE_STAGE_SCALE for t, _ in stages[:-1]]
+        assert all(math.log2(t) == pytest.approx(round(math.log2(t))) for t in scaled)
+        assert all(a == pytest.approx(2 * b) for a, b in zip(scaled[:-1], scaled[1:], strict=True))
 
 
 def test_remesh_leaves_no_pymeshlab_state_behind():
