@@ -14,8 +14,6 @@ import math
 
 import numpy as np
 
-from pipeline.core.meshkernels import frozen, sorted_groups
-
 __all__ = ["unique_ints", "unique_int_rows"]
 
 
@@ -52,6 +50,10 @@ def unique_int_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 def _groups(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(inverse, first, counts) of the unique rows of (n, d) int64 ``rows`` (n > 0)."""
+    # numba loaded on use: the gmsh child imports this module (export.fea.tets) and
+    # never calls it; importing numba there cost each child start 0.5-0.8 s
+    from pipeline.core.meshkernels import frozen, sorted_groups
+
     n = len(rows)
     inverse, first, counts = (np.empty(n, np.int64) for _ in range(3))
     k = sorted_groups(frozen(rows, np.int64), inverse, first, counts, np.empty((4, n), np.int64))

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import ast
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -128,6 +130,19 @@ def test_the_modules_the_api_imports_stay_light(module: str) -> None:
     allowed = {"pipeline", "pipeline.ingest", "pipeline.ingest.stl", "pipeline.errors",
                "pipeline.tolerances"}
     assert seen <= allowed, seen - allowed
+
+
+@pytest.mark.parametrize("target", sorted({
+    m.group(1) for path in PIPELINE.rglob("*.py")
+    for m in re.finditer(r"[\"'](pipeline\.[\w.]+):\w+_in_process[\"']", path.read_text())}))
+def test_the_gmsh_child_starts_without_numba(target: str) -> None:
+    """Every gmsh call starts a fresh interpreter (kernels.gmsh_child) that imports its
+    target's module: numba there cost each start 0.5-0.8 s and is never used."""
+    code = (f"import sys, importlib; importlib.import_module({target!r}); "
+            "print(sorted(m for m in ('numba', 'OCP', 'pymeshlab') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True, cwd=PIPELINE.parent)
+    assert done.stdout.strip() == "[]", (target, done.stdout)
 
 
 #: The rooms in the order the method runs them; a room may import the rooms before it.
