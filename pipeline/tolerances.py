@@ -214,7 +214,9 @@ MAT_STAGE_ITERATIONS: int = 2
 #: edges; at 1.0 its median edge came out 5 % above target (box with a hole: 0.767 mm for
 #: 0.728, 7 % fewer samples than the old remesh), at 0.95 at 1.5 % (0.739 mm).
 MAT_COARSE_STAGE_SCALE: float = 0.95
-#: Large facets: edges shorter than this × target are collapsed before remeshing.
-MAT_COLLAPSE_EDGE_FRACTION: float = 0.25
+#: Large facets: edges shorter than this × target are collapsed before remeshing (the
+#: collapsed surface is what the stages project onto: at 0.25 its coarser hole chords cost
+#: the drilled plate 0.015 % more volume change than 0.15).
+MAT_COLLAPSE_EDGE_FRACTION: float = 0.15
 #: Large facets: a collapse may turn no remaining face by more than this (degrees).
 MAT_COLLAPSE_MAX_TURN_DEG: float = 10.0
