@@ -7,8 +7,14 @@ one JSON document ``meta`` (reports, timings, body volumes, schema), and the
 opaque blobs other packages serialise themselves (the decomposition's
 ``to_npz_bytes``; ideal primitives, whose frozen dataclasses are stored field
 by field); the polygonal quad layout, if the job had one, as one array pair
-per shell. Foreign or newer bytes raise ``InvalidInput`` (code
-``invalid_analysis_state``): the caller recomputes or fails the job.
+per shell; the preview ghost; the input's tet sizing and the design proposal's FE
+analysis (its key, energies, report and mesh). Foreign or newer bytes raise
+``InvalidInput`` (code ``invalid_analysis_state``): the caller recomputes or fails
+the job.
+
+Fields added after schema 1 was first written (quad layout, ghost, tet sizing,
+proposal analysis) are optional: bytes without them load with None there, and code
+that does not know them ignores them, so the schema number stays 1.
 """
 
 from __future__ import annotations
@@ -34,6 +40,8 @@ from pipeline.medial.axis import MedialAxis
 from pipeline.medial.stage import MedialStage
 from pipeline.prepare import PrepareResult
 from pipeline.reconstruct.polygonal.quadmesh import QuadLayout, QuadMesh
+from pipeline.verify.extras import ProposalFE, ProposalKey
+from pipeline.verify.stiffness import StaticResult
 
 __all__ = ["Analysis", "analysis_to_bytes", "analysis_from_bytes", "ANALYSIS_SCHEMA"]
 
@@ -55,7 +63,10 @@ class Analysis:
 
     A variant job (new strategy, thickness scale, sizes) starts from a stored
     ``Analysis`` and re-runs only reconstruct → export → verify; when the job was built
-    by the polygonal strategy, the variant starts from its quad layout too.
+    by the polygonal strategy, the variant starts from its quad layout too. The first
+    job also stores what its export and verify stages computed from the input alone:
+    the preview ghost, the input's tet sizing and the proposal's FE analysis (reused
+    when its key matches).
     """
 
     ingested: IngestResult
@@ -66,6 +77,12 @@ class Analysis:
     stages: Mapping[str, Any] = field(default_factory=dict)  # timings of the stages above
     #: the quads of the job's polygonal solid (on ``medial.surface``), for its variants
     quad_layout: QuadLayout | None = None
+    #: preview.glb's input ghost (``ingested.raw_mesh`` itself, or its decimated copy)
+    ghost: Mesh | None = None
+    #: the design proposal's stiffness analysis (with a load case)
+    proposal_fe: ProposalFE | None = None
+    #: ``fea_sizing`` of the prepared input ({"thickness", "sizing"}, JSON-ready)
+    fea_sizing: Mapping[str, Any] | None = None
 
 
 def analysis_to_bytes(analysis: Analysis) -> bytes:
@@ -98,6 +115,9 @@ def analysis_to_bytes(analysis: Analysis) -> bytes:
                                     for k, p in enumerate(analysis.ideal.primitives)]}
     meta["decomposition"] = _put_decomposition(arrays, analysis.decomposition)
     meta["quad_layout"] = _put_layout(arrays, analysis.quad_layout)
+    meta["ghost"] = _put_ghost(arrays, analysis.ghost, ingested)
+    meta["proposal_fe"] = _put_proposal(arrays, analysis.proposal_fe)
+    meta["fea_sizing"] = analysis.fea_sizing
     text = json.dumps(meta, default=_json_default, allow_nan=True)
     arrays["meta"] = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
     buf = io.BytesIO()
@@ -118,11 +138,15 @@ def analysis_from_bytes(data: bytes) -> Analysis:
         raise InvalidInput(f"stored analysis schema {meta.get('schema')!r} is not "
                            f"{ANALYSIS_SCHEMA}", code=_CODE)
     try:
-        return Analysis(ingested=_ingested(arrays, meta), prepared=_prepared(arrays, meta),
+        ingested = _ingested(arrays, meta)
+        return Analysis(ingested=ingested, prepared=_prepared(arrays, meta),
                         medial=_medial(arrays, meta), ideal=_ideal(arrays, meta),
                         decomposition=_decomposition(arrays, meta["decomposition"]),
                         stages=meta.get("stages", {}),
-                        quad_layout=_layout(arrays, meta.get("quad_layout")))
+                        quad_layout=_layout(arrays, meta.get("quad_layout")),
+                        ghost=_ghost(arrays, meta.get("ghost"), ingested),
+                        proposal_fe=_proposal(arrays, meta.get("proposal_fe")),
+                        fea_sizing=meta.get("fea_sizing"))
     except (KeyError, ValueError, TypeError) as exc:
         raise InvalidInput(f"stored analysis is incomplete: {exc}", code=_CODE) from exc
 
@@ -180,6 +204,29 @@ def _put_layout(arrays: dict[str, np.ndarray], layout: QuadLayout | None
         arrays[f"quad_layout.{k}.vertices"] = shell.vertices
         arrays[f"quad_layout.{k}.quads"] = shell.quads
     return {"n_shells": len(layout.shells), "quad_size_mm": layout.quad_size_mm}
+
+
+def _put_ghost(arrays: dict[str, np.ndarray], ghost: Mesh | None,
+               ingested: IngestResult) -> dict[str, Any] | None:
+    if ghost is None:
+        return None
+    if ghost is ingested.raw_mesh:
+        return {"is_raw_mesh": True}
+    _put_mesh(arrays, "ghost", ghost)
+    return {"is_raw_mesh": False}
+
+
+def _put_proposal(arrays: dict[str, np.ndarray], proposal: ProposalFE | None
+                  ) -> dict[str, Any] | None:
+    if proposal is None:
+        return None
+    result = proposal.result
+    arrays["proposal_fe.nodes"] = result.nodes
+    arrays["proposal_fe.tets"] = result.tets
+    arrays["proposal_fe.energy_density_mpa"] = result.energy_density_mpa
+    return {"key": proposal.key.as_dict(), "surface_faces": proposal.surface_faces,
+            "min_sicn": proposal.min_sicn, "strain_energy_J": list(result.strain_energy_J),
+            "volume_mm3": result.volume_mm3, "report": result.report}
 
 
 def _json_default(value: Any) -> Any:
@@ -266,6 +313,29 @@ def _layout(arrays: dict[str, np.ndarray], meta: dict[str, Any] | None) -> QuadL
     shells = tuple(QuadMesh(arrays[f"quad_layout.{k}.vertices"], arrays[f"quad_layout.{k}.quads"])
                    for k in range(int(meta["n_shells"])))
     return QuadLayout(shells, float(meta["quad_size_mm"]))
+
+
+def _ghost(arrays: dict[str, np.ndarray], meta: dict[str, Any] | None,
+           ingested: IngestResult) -> Mesh | None:
+    if meta is None:  # stored before the ghost was kept
+        return None
+    return ingested.raw_mesh if meta["is_raw_mesh"] else _mesh(arrays, "ghost")
+
+
+def _proposal(arrays: dict[str, np.ndarray], meta: dict[str, Any] | None
+              ) -> ProposalFE | None:
+    if meta is None:  # no load case, a failed check, or stored before it was kept
+        return None
+    key = meta["key"]
+    result = StaticResult(
+        strain_energy_J=tuple(float(e) for e in meta["strain_energy_J"]),
+        volume_mm3=float(meta["volume_mm3"]), nodes=arrays["proposal_fe.nodes"],
+        tets=arrays["proposal_fe.tets"],
+        energy_density_mpa=arrays["proposal_fe.energy_density_mpa"], report=meta["report"])
+    return ProposalFE(ProposalKey(float(key["element_size_mm"]), int(key["order"]),
+                                  str(key["load_case_sha256"])),
+                      result, int(meta["surface_faces"]),
+                      None if meta["min_sicn"] is None else float(meta["min_sicn"]))
 
 
 def _trusted_class(name: str) -> Any:

@@ -40,14 +40,14 @@ from pipeline.ingest.loadcase import LoadCase, parse_load_case
 from pipeline.ingest.stage import ingest
 from pipeline.medial.axis import MedialAxis, axis_to_npz, skeleton_ply
 from pipeline.medial.stage import MEDIAL_NPZ, SKELETON_PLY, run_medial
-from pipeline.params import ReconstructParams
+from pipeline.params import ReconstructParams, Strategy
 from pipeline.prepare import PrepareResult, prepare
 from pipeline.progress import ProgressAbort, guard, reraise_if_host
 from pipeline.reconstruct.contract import ReconstructInputs
 from pipeline.reconstruct.polygonal.quadmesh import QuadLayout
 from pipeline.reconstruct.stage import reconstruct
 from pipeline.reconstruct.thicken import scaled_shape
-from pipeline.verify.extras import verify_extras
+from pipeline.verify.extras import ProposalFE, verify_extras
 from pipeline.verify.report import build_report, report_json
 from pipeline.verify.report_html import render_report_html
 
@@ -66,6 +66,9 @@ LOAD_REGION_PAD_RADIUS_PERCENTILE = 95
 ARTIFACT_NAMES = ("model.step", "preview.glb", "mesh.msh", "mesh.inp", "mesh.bdf", "mesh.vtu",
                   "report.json", "report.html",
                   SKELETON_PLY, MEDIAL_NPZ)
+
+#: the strategies that read ReconstructInputs.decomposition (auto may try analytical)
+_DECOMPOSITION_STRATEGIES = (Strategy.AUTO, Strategy.ANALYTICAL)
 
 # Share of the overall progress each stage covers (sums to 1), measured on corpus cases.
 _WEIGHTS = {"ingest": 0.03, "prepare": 0.06, "medial": 0.06, "decompose": 0.02,
@@ -120,10 +123,12 @@ def run_pipeline(
     tracker = _Tracker(guard(on_progress))
     try:
         analysis = _analyse(inputs, params, tracker)
-        output, layout = _build(analysis, params, load_case, tracker)
+        built = _build(analysis, params, load_case, tracker)
     except ProgressAbort as abort:
         raise abort.original from None
-    return replace(output, state=analysis_to_bytes(replace(analysis, quad_layout=layout)))
+    stored = replace(analysis, quad_layout=built.quad_layout, ghost=built.ghost,
+                     proposal_fe=built.proposal_fe, fea_sizing=built.input_sizing)
+    return replace(built.output, state=analysis_to_bytes(stored))
 
 
 def run_variant(
@@ -137,12 +142,18 @@ def run_variant(
     ``inputs`` are the original job's (for the load case); ``params`` must keep the
     options the analysis was computed with (units, island threshold, target faces, MAT
     method) — the caller checks that. Progress fractions cover the three stages only.
+    What the analysis holds from its first job's export and verify is reused: the preview
+    ghost, the input's tet sizing (for s = 1), and the proposal's stiffness analysis when
+    its key (tet size, order, load case) is this run's (report.json
+    ``stiffness.proposal.reused``). The proposal keeps the parent's load regions and the
+    input's tet size; a thickness variant's reconstruction is sized by its own walls and
+    solved under the widened regions.
     Raises as :func:`run_pipeline` does.
     """
     load_case = _load_case(inputs)
     tracker = _Tracker(guard(on_progress), stages=VARIANT_STAGES)
     try:
-        output, _ = _build(analysis, params, load_case, tracker)
+        output = _build(analysis, params, load_case, tracker).output
     except ProgressAbort as abort:
         raise abort.original from None
     report = dict(output.report)
@@ -244,8 +255,10 @@ def _shape_to_cover(analysis: Analysis, params: ReconstructParams,
     judged = replace(prepared, mesh=scaled.prepared.mesh, bodies=scaled.prepared.bodies,
                      reference=scaled.prepared.reference)
     artifacts = {SKELETON_PLY: skeleton_ply(scaled.axis), MEDIAL_NPZ: axis_to_npz(scaled.axis)}
-    # the sheets' radius fields scale with the axis (a cheap re-run on the scaled radii)
-    decomposition = decompose(scaled.axis) if analysis.decomposition is not None else None
+    # the sheets' radius fields scale with the axis (a re-run on the scaled radii); only
+    # the analytical strategy reads them
+    decomposition = decompose(scaled.axis) if analysis.decomposition is not None and \
+        params.strategy in _DECOMPOSITION_STRATEGIES else None
     layout = None
     if analysis.quad_layout is not None and scaled.surface is not None:
         on_step("carry quad layout", 0.1)
@@ -254,10 +267,23 @@ def _shape_to_cover(analysis: Analysis, params: ReconstructParams,
                   report, tuple(scaled.report.get("warnings", ())), layout)
 
 
+@dataclass(frozen=True)
+class _Built:
+    """What reconstruct → export → verify made: the output, and for the stored analysis
+    the quad layout of a polygonal solid (None for the other strategies), the preview
+    ghost, the proposal's FE analysis (None without a load case or when it failed) and
+    the input's tet sizing (None when the run covered a thickness-scaled shape)."""
+
+    output: PipelineOutput
+    quad_layout: QuadLayout | None
+    ghost: Mesh
+    proposal_fe: ProposalFE | None
+    input_sizing: dict[str, Any] | None
+
+
 def _build(analysis: Analysis, params: ReconstructParams, load_case: LoadCase | None,
-           tracker: _Tracker) -> tuple[PipelineOutput, QuadLayout | None]:
-    """reconstruct → export → verify; the output and the quad layout of a polygonal
-    solid (None for the other strategies)."""
+           tracker: _Tracker) -> _Built:
+    """reconstruct → export → verify of ``analysis`` with ``params``."""
     ingested, medial = analysis.ingested, analysis.medial
     with tracker.stage("reconstruct", ReconstructionFailed):
         shape = _shape_to_cover(analysis, params, tracker.sub("reconstruct"))
@@ -268,6 +294,8 @@ def _build(analysis: Analysis, params: ReconstructParams, load_case: LoadCase | 
             ideal=shape.ideal, decomposition=shape.decomposition,
             quad_layout=shape.quad_layout),
             on_step=tracker.sub("reconstruct"))
+    # the proposal is the input: its load regions, tet size and FE result stay the parent's
+    proposal_case = load_case
     if load_case is not None and shape.report is not None:
         # The variant's faces moved by up to (s − 1) r: its regions follow them.
         pad = abs(params.thickness_scale - 1.0) * float(
@@ -275,10 +303,15 @@ def _build(analysis: Analysis, params: ReconstructParams, load_case: LoadCase | 
         load_case = load_case.widened(pad)
         shape.report["load_regions_widened_mm"] = pad
     with tracker.stage("export", ExportFailed):
-        sizing = fea_sizing(prepared.mesh, params.fea_element_size_mm,
-                            medial_radii=shape.axis.radii)
-        exported = export(recon.step, recon.surface, ingested.mesh,
-                          ghost_mesh=preview_ghost(ingested.raw_mesh),
+        input_sizing = None
+        if shape.report is None:  # the input itself: the first job's sizing
+            sizing = input_sizing = _input_sizing(analysis, params.fea_element_size_mm)
+        else:
+            sizing = fea_sizing(prepared.mesh, params.fea_element_size_mm,
+                                medial_radii=shape.axis.radii)
+        ghost = analysis.ghost if analysis.ghost is not None else preview_ghost(
+            ingested.raw_mesh)
+        exported = export(recon.step, recon.surface, ingested.mesh, ghost_mesh=ghost,
                           fea_order=params.fea_order,
                           fea_element_size_mm=sizing["sizing"]["element_size_mm"],
                           skeleton=shape.axis, fallback_surface=prepared.mesh,
@@ -287,8 +320,11 @@ def _build(analysis: Analysis, params: ReconstructParams, load_case: LoadCase | 
         # The verify stage's own time is measured up to here; report.json carries it.
         tracker.stages["verify"] = {"seconds": 0.0}
         t0 = time.perf_counter()
-        extras = verify_extras(ingested.mesh, exported, load_case, sizing,
-                               on_step=tracker.sub("verify"))
+        extras = verify_extras(
+            ingested.mesh, exported, load_case, sizing, proposal_load_case=proposal_case,
+            proposal_element_size_mm=None if proposal_case is None
+            else _proposal_element_size(analysis, params.fea_element_size_mm, input_sizing),
+            stored_proposal=analysis.proposal_fe, on_step=tracker.sub("verify"))
         extra = {**extras.report, "ideal_geometry": analysis.ideal.report,
                  "decomposition": _decomposition_report(analysis)}
         if shape.report is not None:
@@ -300,14 +336,40 @@ def _build(analysis: Analysis, params: ReconstructParams, load_case: LoadCase | 
                               compared_against=None if shape.report is None
                               else "thickness_scaled_input")
         report["stages"]["verify"]["seconds"] = time.perf_counter() - t0
+        report["stages"]["verify"]["steps"] = tracker.steps_until_now()
         page = render_report_html(report, input_mesh=ingested.mesh, reconstruction=recon.surface,
                                   energy_skin=extras.energy_skin,
                                   skeleton=(shape.axis.centers, shape.axis.radii))
         artifacts = {"model.step": recon.step, **exported.artifacts, **shape.artifacts,
                      "report.json": report_json(report), "report.html": page}
     tracker.progress("done", 1.0)
-    return (PipelineOutput(artifacts=MappingProxyType(artifacts), report=MappingProxyType(report)),
-            recon.quad_layout)
+    output = PipelineOutput(artifacts=MappingProxyType(artifacts),
+                            report=MappingProxyType(report))
+    return _Built(output, recon.quad_layout, ghost, extras.proposal_fe, input_sizing)
+
+
+def _input_sizing(analysis: Analysis, user_size_mm: float | None) -> dict[str, Any]:
+    """:func:`fea_sizing` of the prepared input with ``user_size_mm``: the stored one when
+    the first job's was made with the same user size (the same call), else computed."""
+    stored = analysis.fea_sizing
+    if stored is not None:
+        basis = stored["sizing"].get("basis")
+        stored_user = stored["sizing"]["element_size_mm"] if basis == "user" else None
+        if stored_user == user_size_mm:
+            return dict(stored)
+    return fea_sizing(analysis.prepared.mesh, user_size_mm,
+                      medial_radii=analysis.medial.axis.radii)
+
+
+def _proposal_element_size(analysis: Analysis, user_size_mm: float | None,
+                           input_sizing: dict[str, Any] | None) -> float:
+    """The tet size (mm) of the proposal's stiffness analysis: the user's, else the one
+    the input's own sizing gives. A thickness variant's thicker walls size its
+    reconstruction's tets, not the proposal's: the proposal is its parent's."""
+    if user_size_mm is not None:
+        return float(user_size_mm)
+    sizing = input_sizing if input_sizing is not None else _input_sizing(analysis, None)
+    return float(sizing["sizing"]["element_size_mm"])
 
 
 def _scale_report(section: dict[str, Any], volume_mm3: float) -> dict[str, Any]:
@@ -361,6 +423,10 @@ class _Tracker:
             self.stages[name] = {"seconds": t1 - t0}
             if self._steps:
                 self.stages[name]["steps"] = _step_seconds(self._steps, t1)
+
+    def steps_until_now(self) -> dict[str, float]:
+        """Seconds per sub-step of the open stage so far (the last one lasts until now)."""
+        return _step_seconds(self._steps, time.perf_counter()) if self._steps else {}
 
 
 def _step_seconds(steps: list[tuple[str, float]], end: float) -> dict[str, float]:

@@ -5,10 +5,18 @@ group counts, preview.glb) and on the tet sizing. :func:`stiffness_check` runs t
 same load case on the design proposal (the ingested mesh, filled with tets by gmsh)
 and on the reconstruction's FEA mesh (DESIGN §3.8; the seed paper's strain energy
 and strain energy × volume).
+
+The proposal's analysis (:class:`ProposalFE`) depends only on the input, the tet size,
+the element order and the load case (:class:`ProposalKey`): the first job stores it with
+its analysis, and a variant whose key is the same reuses it instead of meshing and
+solving the proposal again.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 from dataclasses import dataclass
 from typing import Any
 
@@ -21,46 +29,137 @@ from pipeline.export.fea.surface import surface_tet_mesh
 from pipeline.export.fea.tets import tet_boundary_faces
 from pipeline.export.stage import ExportResult
 from pipeline.ingest.loadcase import LoadCase
+from pipeline.kernels.blas import blas_threads
 from pipeline.progress import ProgressFn, guard, reraise_if_host
 from pipeline.tolerances import STIFFNESS_PROPOSAL_MAX_FACES
 from pipeline.verify.preview_check import glb_report
 from pipeline.verify.stiffness import StaticResult, StiffnessUnavailable, compare, static_analysis
 
-__all__ = ["stiffness_check", "energy_skin", "verify_extras", "VerifyExtras"]
+__all__ = ["stiffness_check", "StiffnessCheck", "proposal_analysis", "proposal_key",
+           "ProposalKey", "ProposalFE", "load_case_sha256", "energy_skin", "verify_extras",
+           "VerifyExtras"]
+
+
+@dataclass(frozen=True)
+class ProposalKey:
+    """What the proposal's FE result depends on besides the input mesh.
+
+    element_size_mm : tet size the proposal was meshed at (mm); order : the Lagrange
+    order of the analysis (1 or 2); load_case_sha256 : :func:`load_case_sha256` of the
+    load case it was solved for.
+    """
+
+    element_size_mm: float
+    order: int
+    load_case_sha256: str
+
+    def as_dict(self) -> dict[str, Any]:
+        """The JSON form (report.json's ``stiffness.proposal.key``, the stored analysis)."""
+        return dataclasses.asdict(self)
+
+
+def load_case_sha256(load_case: LoadCase) -> str:
+    """SHA-256 (hex) of every field of ``load_case`` (regions, forces, material) as
+    canonical JSON: equal for equal cases, different when any region or force differs."""
+    text = json.dumps(dataclasses.asdict(load_case), sort_keys=True, allow_nan=True)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def proposal_key(load_case: LoadCase, *, element_size_mm: float, order: int = 1
+                 ) -> ProposalKey:
+    """The :class:`ProposalKey` of a proposal analysis with these settings."""
+    return ProposalKey(float(element_size_mm), int(order), load_case_sha256(load_case))
+
+
+@dataclass(frozen=True)
+class ProposalFE:
+    """The design proposal's FE analysis: its key, the result, and the facts of its mesh
+    (``surface_faces``: triangles of the surface gmsh filled; ``min_sicn`` of the tets)."""
+
+    key: ProposalKey
+    result: StaticResult
+    surface_faces: int
+    min_sicn: float | None = None
+
+
+@dataclass(frozen=True)
+class StiffnessCheck:
+    """report.json["stiffness"], the reconstruction's FE result (for the picture) and the
+    proposal's analysis (None when the check failed)."""
+
+    report: dict[str, Any]
+    reconstruction: StaticResult | None = None
+    proposal: ProposalFE | None = None
+
+
+def proposal_analysis(input_mesh: Mesh, load_case: LoadCase, *, element_size_mm: float,
+                      order: int = 1, on_step: ProgressFn | None = None) -> ProposalFE:
+    """Tet mesh of the proposal ``input_mesh`` at ``element_size_mm`` and its static
+    analysis under ``load_case``.
+
+    Raises
+    ------
+    StiffnessUnavailable / ExportFailed
+        The solve or the tet mesh failed.
+    """
+    progress = guard(on_step)
+    progress("proposal tet mesh", 0.0)
+    surface = _proposal_surface(input_mesh, element_size_mm)
+    mesh = surface_tet_mesh(surface, element_size_mm=element_size_mm,
+                            on_step=lambda _, f: progress("proposal tet mesh", 0.5 * f))
+    progress("proposal FE solve", 0.5)
+    with blas_threads(1):
+        result = static_analysis(mesh.nodes, mesh.tets, load_case, order=order)
+    return ProposalFE(proposal_key(load_case, element_size_mm=element_size_mm, order=order),
+                      result, surface.n_faces, mesh.stats.get("min_sicn"))
 
 
 def stiffness_check(input_mesh: Mesh, fea: FeaMesh, load_case: LoadCase, *,
-                    element_size_mm: float, on_step: ProgressFn | None = None,
-                    ) -> tuple[dict[str, Any], StaticResult | None]:
-    """report.json["stiffness"] and the reconstruction's result (for the picture).
+                    element_size_mm: float, order: int = 1,
+                    proposal_load_case: LoadCase | None = None,
+                    proposal_element_size_mm: float | None = None,
+                    stored: ProposalFE | None = None,
+                    on_step: ProgressFn | None = None) -> StiffnessCheck:
+    """Stiffness of the proposal ``input_mesh`` and of the reconstruction's ``fea`` mesh.
 
+    The proposal is analysed under ``proposal_load_case`` (default ``load_case``) at
+    ``proposal_element_size_mm`` (default ``element_size_mm``), or taken from ``stored``
+    when its key is that one (``report["proposal"]["reused"]``; ``["key"]`` either way).
     Never raises for a geometry reason: a failed analysis is reported as
     ``{"status": "failed", "reason": ...}`` with a warning.
     """
     progress = guard(on_step)
+    size = element_size_mm if proposal_element_size_mm is None else proposal_element_size_mm
+    key = proposal_key(proposal_load_case or load_case, element_size_mm=size, order=order)
+    reused = stored is not None and stored.key == key
     try:
-        progress("proposal tet mesh", 0.0)
-        surface = _proposal_surface(input_mesh, element_size_mm)
-        proposal_mesh = surface_tet_mesh(surface, element_size_mm=element_size_mm,
-                                         on_step=lambda _, f: progress("proposal tet mesh",
-                                                                       0.2 * f))
-        progress("proposal FE solve", 0.2)
-        proposal = static_analysis(proposal_mesh.nodes, proposal_mesh.tets, load_case)
+        if stored is not None and reused:
+            proposal = stored
+        else:
+            proposal = proposal_analysis(input_mesh, proposal_load_case or load_case,
+                                         element_size_mm=key.element_size_mm, order=order,
+                                         on_step=lambda s, f: progress(s, 0.6 * f))
         progress("reconstruction FE solve", 0.6)
-        recon = static_analysis(fea.nodes, fea.tets, load_case)
+        with blas_threads(1):
+            recon = static_analysis(fea.nodes, fea.tets, load_case, order=order)
     except (StiffnessUnavailable, ExportFailed) as exc:
-        return _failed(exc.message), None
+        return StiffnessCheck(_failed(exc.message))
     except Exception as exc:  # solver/mesher surprises must not fail a finished job
         reraise_if_host(exc)
-        return _failed(f"{type(exc).__name__}: {str(exc)[:300]}"), None
-    result = compare(proposal, recon, load_case)
+        return StiffnessCheck(_failed(f"{type(exc).__name__}: {str(exc)[:300]}"))
+    result = compare(proposal.result, recon, load_case)
     result["status"] = "ok"
-    result["proposal"]["mesh"]["surface_faces"] = surface.n_faces
-    result["proposal"]["mesh"]["min_sicn"] = proposal_mesh.stats.get("min_sicn")
-    result["warnings"] = [f"stiffness ({side}): {w}" for side, r in
-                          (("proposal", proposal), ("reconstruction", recon))
+    side = result["proposal"]
+    side["mesh"]["surface_faces"] = proposal.surface_faces
+    side["mesh"]["min_sicn"] = proposal.min_sicn
+    side["reused"] = reused
+    side["key"] = key.as_dict()
+    if stored is not None and not reused:
+        side["stored_key"] = stored.key.as_dict()
+    result["warnings"] = [f"stiffness ({name}): {w}" for name, r in
+                          (("proposal", proposal.result), ("reconstruction", recon))
                           for w in r.report["warnings"]]
-    return result, recon
+    return StiffnessCheck(result, recon, proposal)
 
 
 def _proposal_surface(mesh: Mesh, element_size_mm: float) -> Mesh:
@@ -98,11 +197,13 @@ def energy_skin(result: StaticResult) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 @dataclass(frozen=True)
 class VerifyExtras:
-    """What issue 6 adds to the verify stage: report sections and warnings."""
+    """What issue 6 adds to the verify stage: report sections and warnings; the FE
+    results of the reconstruction and of the proposal (None without a load case)."""
 
     report: dict[str, Any]
     warnings: list[str]
     reconstruction_fe: StaticResult | None = None
+    proposal_fe: ProposalFE | None = None
 
     @property
     def energy_skin(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -111,10 +212,14 @@ class VerifyExtras:
 
 
 def verify_extras(input_mesh: Mesh, exported: ExportResult, load_case: LoadCase | None,
-                  sizing: dict[str, Any], *, on_step: ProgressFn | None = None) -> VerifyExtras:
+                  sizing: dict[str, Any], *, proposal_load_case: LoadCase | None = None,
+                  proposal_element_size_mm: float | None = None,
+                  stored_proposal: ProposalFE | None = None,
+                  on_step: ProgressFn | None = None) -> VerifyExtras:
     """Mesh quality, GLB check and (with a load case) stiffness of an export.
 
-    ``sizing`` is :func:`pipeline.export.fea.sizing.fea_sizing`'s result.
+    ``sizing`` is :func:`pipeline.export.fea.sizing.fea_sizing`'s result; the proposal
+    options go to :func:`stiffness_check` (``stored_proposal``: its ``stored``).
     """
     progress = guard(on_step)
     fea = exported.fea
@@ -131,11 +236,15 @@ def verify_extras(input_mesh: Mesh, exported: ExportResult, load_case: LoadCase 
                         f"{'; '.join(glb_info['errors'])}")
     report: dict[str, Any] = {"mesh_quality": quality, "thickness": sizing["thickness"],
                               "fea_sizing": sizing["sizing"], "preview": glb_info}
-    recon_fe = None
-    if load_case is not None:
-        progress("stiffness", 0.1)
-        report["stiffness"], recon_fe = stiffness_check(
-            input_mesh, fea, load_case, element_size_mm=sizing["sizing"]["element_size_mm"],
-            on_step=lambda s, f: progress(s, 0.1 + 0.85 * f))
-        warnings += report["stiffness"].get("warnings", [])
-    return VerifyExtras(report, warnings, recon_fe)
+    if load_case is None:
+        return VerifyExtras(report, warnings)
+    progress("stiffness", 0.1)
+    check = stiffness_check(input_mesh, fea, load_case,
+                            element_size_mm=sizing["sizing"]["element_size_mm"],
+                            proposal_load_case=proposal_load_case,
+                            proposal_element_size_mm=proposal_element_size_mm,
+                            stored=stored_proposal,
+                            on_step=lambda s, f: progress(s, 0.1 + 0.85 * f))
+    report["stiffness"] = check.report
+    warnings += check.report.get("warnings", [])
+    return VerifyExtras(report, warnings, check.reconstruction, check.proposal)

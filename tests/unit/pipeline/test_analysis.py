@@ -154,6 +154,47 @@ def test_quad_layout_round_trips_and_is_optional(analysis: Analysis) -> None:
     assert analysis_from_bytes(analysis_to_bytes(analysis)).quad_layout is None
 
 
+def _proposal_fe():
+    from pipeline.verify.extras import ProposalFE, ProposalKey
+    from pipeline.verify.stiffness import StaticResult
+
+    rng = np.random.default_rng(5)
+    result = StaticResult(
+        strain_energy_J=(0.1 + 1e-17, 1.0 / 3.0), volume_mm3=1234.5678901234,
+        nodes=rng.random((9, 3)), tets=rng.integers(0, 9, (6, 4)),
+        energy_density_mpa=rng.random(6),
+        report={"order": 1, "n_nodes": 9, "n_tets": 6, "n_fixed_nodes": 2,
+                "loads": [{"load_set": "LC1", "load": 0, "n_nodes": 3, "area_mm2": 2.5}],
+                "solver": {"method": "superlu", "seconds": 0.01}, "warnings": ["w"],
+                "seconds": 0.02})
+    return ProposalFE(ProposalKey(1.6640560379318581, 1, "ab" * 32), result, 120, 0.27)
+
+
+def test_ghost_sizing_and_proposal_analysis_round_trip(analysis: Analysis) -> None:
+    ghost = Mesh(analysis.ingested.raw_mesh.vertices * 2.0, analysis.ingested.raw_mesh.faces)
+    sizing = {"thickness": {"source": "medial_2r", "n_samples": 3, "p05_mm": 1.25},
+              "sizing": {"element_size_mm": 2.5, "basis": "thickness", "warnings": []}}
+    proposal = _proposal_fe()
+    stored = dataclasses.replace(analysis, ghost=ghost, fea_sizing=sizing,
+                                 proposal_fe=proposal)
+    back = analysis_from_bytes(analysis_to_bytes(stored))
+    _same_mesh(back.ghost, ghost)
+    assert back.fea_sizing == sizing
+    got = back.proposal_fe
+    assert got is not None and got.key == proposal.key
+    assert got.surface_faces == 120 and got.min_sicn == 0.27
+    assert got.result.strain_energy_J == proposal.result.strain_energy_J  # bit for bit
+    assert got.result.volume_mm3 == proposal.result.volume_mm3
+    assert got.result.report == proposal.result.report
+    for name in ("nodes", "tets", "energy_density_mpa"):
+        np.testing.assert_array_equal(getattr(got.result, name), getattr(proposal.result, name))
+    # the ghost that is the raw mesh itself is stored once, and comes back as that mesh
+    same = analysis_from_bytes(analysis_to_bytes(
+        dataclasses.replace(analysis, ghost=analysis.ingested.raw_mesh)))
+    assert same.ghost is same.ingested.raw_mesh
+    assert analysis_from_bytes(analysis_to_bytes(analysis)).proposal_fe is None
+
+
 OLD_ANALYSIS = Path(__file__).resolve().parents[2] / "data" / "plate_analysis_schema1.npz"
 
 
@@ -173,6 +214,8 @@ def test_an_analysis_stored_before_the_regrouping_loads() -> None:
     assert kinds.count(Cylinder) == 2 and Plane in kinds
     assert back.quad_layout is not None and len(back.quad_layout.shells) == 1
     assert back.prepared.mesh.n_faces > 0 and back.medial.surface is not None
+    # kept only by later jobs: absent here, so a variant recomputes them
+    assert back.ghost is None and back.proposal_fe is None and back.fea_sizing is None
     assert analysis_from_bytes(analysis_to_bytes(back)).quad_layout is not None
 
 
