@@ -265,8 +265,11 @@ def _linear_solve(a: Any, rhs: list[np.ndarray], basis: Any,
     xs, iterations = [], []
     for b in rhs if amg is not None else []:
         residuals: list[float] = []
-        x = amg.solve(b, tol=STIFFNESS_SOLVER_RTOL, accel="cg", maxiter=2000,
-                      residuals=residuals)
+        try:
+            x = amg.solve(b, tol=STIFFNESS_SOLVER_RTOL, accel="cg", maxiter=2000,
+                          residuals=residuals)
+        except RuntimeError:  # the coarsest level's LU found it singular
+            break
         if not np.all(np.isfinite(x)) or residuals[-1] > 1e3 * STIFFNESS_SOLVER_RTOL * max(
                 residuals[0], 1e-300):
             break  # ill-conditioned (slivers, a nearly free body): try the direct solver
@@ -303,7 +306,11 @@ def _amg(a: Any, basis: Any, free: np.ndarray) -> Any:
     for k, (i, j) in enumerate(((0, 1), (1, 2), (2, 0))):  # rotations about z, x, y
         modes[comp == i, 3 + k] = -x[comp == i, j]
         modes[comp == j, 3 + k] = x[comp == j, i]
-    return pyamg.smoothed_aggregation_solver(a, B=modes[free], max_coarse=500)
+    # The coarsest level is solved by sparse LU, not pyamg's default dense pseudo-inverse:
+    # coarsening stalled at 2442 unknowns on the knuckle, whose SVD took 10 s of a 15 s
+    # solve (the LU: well under 1 s; same energies to 1e-14).
+    return pyamg.smoothed_aggregation_solver(a, B=modes[free], max_coarse=500,
+                                             coarse_solver="splu")
 
 
 def _energies(basis: Any, u_sets: list[np.ndarray], forces: list[np.ndarray],
