@@ -11,7 +11,7 @@ whether the variant reused the parent's quad layout, and the variant's volume ch
 Usage::
 
     python bench/bench_variants.py [PATH ...] [--scale 1.25] [--strategy auto]
-        [--companions] [--timeout 900] [--out docs/benchmarks.md]
+        [--companions] [--timeout 900] [--out docs/benchmarks.md] [--reports DIR]
 
 PATH is a folder or single STL files (default ``../shared/corpus``). The table is
 written between ``<!-- bench:variants -->`` and ``<!-- /bench:variants -->``; raw
@@ -38,8 +38,11 @@ DEFAULT_CORPUS = REPO.parent / "shared" / "corpus"
 BEGIN, END = "<!-- bench:variants -->", "<!-- /bench:variants -->"
 
 
-def run_case(stl: Path, strategy: str, scale: float, companions: bool) -> dict:
-    """First job and its variant in this process; the JSON-ready row."""
+def run_case(stl: Path, strategy: str, scale: float, companions: bool,
+             reports: Path | None = None) -> dict:
+    """First job and its variant in this process; the JSON-ready row (with ``reports``,
+    both report.json files are written there as ``<case>.first.json`` /
+    ``<case>.variant.json``, to compare runs)."""
     from pipeline.analysis import analysis_from_bytes
     from pipeline.params import ReconstructParams, Strategy
     from pipeline.run import JobInputs, run_pipeline, run_variant
@@ -59,6 +62,10 @@ def run_case(stl: Path, strategy: str, scale: float, companions: bool) -> dict:
                                                               thickness_scale=scale))
     variant_s = time.perf_counter() - t0
     a, b = dict(first.report), dict(variant.report)
+    if reports is not None:
+        reports.mkdir(parents=True, exist_ok=True)
+        (reports / f"{stl.stem}.first.json").write_bytes(first.artifacts["report.json"])
+        (reports / f"{stl.stem}.variant.json").write_bytes(variant.artifacts["report.json"])
     polygonal = [x for x in b.get("attempts", []) if x.get("strategy") == "polygonal"]
     tries = [inner for x in polygonal for inner in x.get("attempts", [])]
     reused = any(t.get("params", {}).get("quads") == "parent layout" for t in tries)
@@ -72,6 +79,8 @@ def run_case(stl: Path, strategy: str, scale: float, companions: bool) -> dict:
         "state_load_s": load_s, "state_bytes": len(first.state),
         "first_stages": {k: v["seconds"] for k, v in a["stages"].items()},
         "variant_stages": {k: v["seconds"] for k, v in b["stages"].items()},
+        "first_steps": {k: v.get("steps", {}) for k, v in a["stages"].items()},
+        "variant_steps": {k: v.get("steps", {}) for k, v in b["stages"].items()},
         "first_strategy": a.get("strategy"), "variant_strategy": b.get("strategy"),
         "first_faces": a.get("n_faces"), "variant_faces": b.get("n_faces"),
         "quad_layout_reused": reused, "has_quad_layout": analysis.quad_layout is not None,
@@ -85,7 +94,8 @@ def run_case(stl: Path, strategy: str, scale: float, companions: bool) -> dict:
 
 def _in_child(stl: Path, args: argparse.Namespace) -> dict:
     cmd = [sys.executable, __file__, "--child", str(stl), "--strategy", args.strategy,
-           "--scale", str(args.scale), *(["--companions"] if args.companions else [])]
+           "--scale", str(args.scale), *(["--companions"] if args.companions else []),
+           *(["--reports", str(args.reports)] if args.reports else [])]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout,
                               cwd=REPO, check=False)
@@ -144,10 +154,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--companions", action="store_true")
     ap.add_argument("--timeout", type=float, default=900.0)
     ap.add_argument("--out", type=Path, default=REPO / "docs" / "benchmarks.md")
+    ap.add_argument("--reports", type=Path, default=None,
+                    help="also write each case's two report.json files into this folder")
     ap.add_argument("--child", type=Path, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
-        print(json.dumps(run_case(args.child, args.strategy, args.scale, args.companions)))
+        print(json.dumps(run_case(args.child, args.strategy, args.scale, args.companions,
+                                  args.reports)))
         return 0
     rows = []
     for stl in _case_files(args.paths):
