@@ -49,9 +49,6 @@ GATE_MAX_P95_PCT_DIAG: float = 1.0
 # --- verify ----------------------------------------------------------------------
 #: Number of surface samples per direction for the two-sided distance.
 DISTANCE_SAMPLES: int = 20_000
-#: Triangles are subdivided for the distance search until their circumradius
-#: about the centroid is below this fraction of the bbox diagonal.
-DISTANCE_MAX_TRIANGLE_RADIUS_FRACTION: float = 0.01
 
 # --- FEA -----------------------------------------------------------------------
 #: Default tetrahedron size as a fraction of the bbox diagonal.

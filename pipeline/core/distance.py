@@ -2,22 +2,22 @@
 
 Points are sampled area-uniformly on each surface (explicit ``rng``); for each
 sample the distance to the other surface is the exact Euclidean distance to
-its nearest triangle (closest point on a triangle after Ericson, *Real-Time
-Collision Detection*, 2005, §5.1.5). Candidate triangles come from a k-d tree
-of triangle centroids: after subdividing large triangles (this does not change
-the surface) every triangle lies within ``r_max`` of its centroid, so all
-triangles nearer than a known upper bound ``d`` have centroids within
-``d + r_max`` — the search is exact, not approximate.
+its nearest triangle, found in libigl's AABB tree of the triangles
+(``igl.point_mesh_squared_distance``: branch and bound over boxes, exact). The
+k-d tree of triangle centroids it replaces had to subdivide large triangles first,
+and on CAD-like slivers (a 60 mm box face in one fan) its candidate lists grew to
+57M triangles: 146 s where the AABB tree takes 1.1 s for 20k points, same distances
+to 1e-14 mm. The closest point on one triangle (Ericson, *Real-Time Collision
+Detection*, 2005, §5.1.5) stays here as a numba kernel for the compiled callers.
 """
 
 from __future__ import annotations
 
 import numba as nb
 import numpy as np
-from scipy.spatial import cKDTree
 
 from pipeline.core.mesh import Mesh, triangle_areas, triangle_normals
-from pipeline.tolerances import DISTANCE_MAX_TRIANGLE_RADIUS_FRACTION, DISTANCE_SAMPLES
+from pipeline.tolerances import DISTANCE_SAMPLES
 
 __all__ = ["nearest_on_mesh", "sample_surface", "point_triangle_distance",
            "point_triangle_distance_kernel", "point_mesh_distance", "two_sided_distance"]
@@ -114,48 +114,23 @@ def _row_distances(points: np.ndarray, tris: np.ndarray) -> np.ndarray:
     return out
 
 
-def point_mesh_distance(points: np.ndarray, mesh: Mesh, *, k: int = 8,
-                        chunk: int = 4096) -> np.ndarray:
+def point_mesh_distance(points: np.ndarray, mesh: Mesh) -> np.ndarray:
     """(n,) exact distances (mm) from points (n, 3) to the surface of ``mesh``."""
-    return nearest_on_mesh(points, mesh, k=k, chunk=chunk)[0]
+    return nearest_on_mesh(points, mesh)[0]
 
 
-def nearest_on_mesh(points: np.ndarray, mesh: Mesh, *, k: int = 8,
-                    chunk: int = 4096) -> tuple[np.ndarray, np.ndarray]:
+def nearest_on_mesh(points: np.ndarray, mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
     """(n,) exact distances (mm) from points (n, 3) to the surface of ``mesh`` and (n, 3)
-    the unit normal of the triangle each point is nearest (winding as in ``mesh``)."""
-    target = DISTANCE_MAX_TRIANGLE_RADIUS_FRACTION * max(mesh.bbox_diagonal_mm, 1e-12)
-    tris = _subdivide(mesh.triangles, target)
-    centroids = tris.mean(axis=1)
-    r_max = float(np.linalg.norm(tris - centroids[:, None], axis=2).max())
-    tree = cKDTree(centroids)
-    k = min(k, len(tris))
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    dist = np.empty(len(points))
-    nearest = np.empty(len(points), dtype=np.int64)
-    for start in range(0, len(points), chunk):
-        p = points[start:start + chunk]
-        rows = np.arange(len(p))
-        _, near = tree.query(p, k=k)
-        near = near.reshape(len(p), k)
-        rep = np.repeat(p, k, axis=0)
-        first = _row_distances(rep, tris[near.ravel()]).reshape(-1, k)
-        pick = first.argmin(axis=1)
-        upper, upper_tri = first[rows, pick], near[rows, pick]
-        lists = tree.query_ball_point(p, upper + r_max + 1e-12)
-        counts = np.fromiter((len(c) for c in lists), dtype=np.int64, count=len(p))
-        cand = np.fromiter((i for c in lists for i in c), dtype=np.int64, count=counts.sum())
-        owner = np.repeat(rows, counts)
-        d = _row_distances(p[owner], tris[cand])
-        order = np.lexsort((d, owner))  # per point, its nearest candidate first
-        head = order[np.r_[True, owner[order][1:] != owner[order][:-1]]] if len(order) else order
-        best, best_tri = upper.copy(), upper_tri.copy()
-        better = d[head] < best[owner[head]]
-        best[owner[head][better]] = d[head][better]
-        best_tri[owner[head][better]] = cand[head][better]
-        dist[start:start + chunk] = best
-        nearest[start:start + chunk] = best_tri
-    return dist, triangle_normals(tris[nearest])
+    the unit normal of the triangle each point is nearest (winding as in ``mesh``; of a
+    point equally near several triangles, one of them)."""
+    import igl  # libigl's AABB tree; imported on use (0.4 s)
+
+    points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(points) == 0:
+        return np.zeros(0), np.zeros((0, 3))
+    squared, nearest, _ = igl.point_mesh_squared_distance(
+        points, np.ascontiguousarray(mesh.vertices), np.ascontiguousarray(mesh.faces))
+    return np.sqrt(np.maximum(squared, 0.0)), triangle_normals(mesh.triangles[nearest])
 
 
 def two_sided_distance(reference: Mesh, candidate: Mesh, *, n_samples: int = DISTANCE_SAMPLES,
@@ -180,19 +155,3 @@ def two_sided_distance(reference: Mesh, candidate: Mesh, *, n_samples: int = DIS
         "output_to_input_p95_mm": float(np.percentile(d_ba, 95)),
         "n_samples": int(len(d)),
     }
-
-
-def _subdivide(tris: np.ndarray, max_radius: float, max_rounds: int = 12) -> np.ndarray:
-    """Split triangles 1→4 at edge midpoints until each fits within ``max_radius``."""
-    for _ in range(max_rounds):
-        radius = np.linalg.norm(tris - tris.mean(axis=1)[:, None], axis=2).max(axis=1)
-        big = radius > max_radius
-        if not big.any():
-            break
-        t = tris[big]
-        a, b, c = t[:, 0], t[:, 1], t[:, 2]
-        ab, bc, ca = (a + b) / 2, (b + c) / 2, (c + a) / 2
-        split = np.concatenate([np.stack(x, axis=1) for x in
-                                ((a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca))])
-        tris = np.concatenate([tris[~big], split])
-    return tris
