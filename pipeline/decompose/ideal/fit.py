@@ -405,9 +405,14 @@ def _union_regions(data: SurfaceData, mask: np.ndarray, seeds: np.ndarray) -> np
     frontier = np.flatnonzero(taken)
     gap = GROW_GAP_EDGES * data.median_edge
     while len(frontier):
-        near = data.tree.query_ball_point(data.centroids[frontier], gap)
-        cand = np.unique(np.fromiter((i for c in near for i in c), np.int64))
-        cand = cand[mask[cand] & ~taken[cand]]
+        # the free faces with a frontier centroid within the gap (asked from the free side:
+        # the ball lists around every frontier face held 150M entries on a CAD box's slivers)
+        free = np.flatnonzero(mask & ~taken)
+        if not len(free):
+            break
+        d, _ = cKDTree(data.centroids[frontier]).query(
+            data.centroids[free], k=1, distance_upper_bound=gap * (1.0 + 1e-9))
+        cand = free[d <= gap]
         grown = np.zeros(len(mask), bool)
         for s in cand:
             if not taken[s] and not grown[s]:
