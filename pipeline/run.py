@@ -477,9 +477,9 @@ def medial_only(data: bytes, filename: str, params_kwargs: dict[str, Any]) -> Me
 #: the Celery parent: GNU OpenMP does not survive a fork).
 def compile_kernels() -> float:
     """Run the shrinking-ball MAT, the ideal-geometry region growing, the union-of-balls
-    splat, the voxel rebuild of a tessellation, the point–triangle distance and the
-    compiled mesh core (weld, clean-up, bodies, edges, unique rows, volumes) once on a
-    small sphere; returns the seconds it took."""
+    splat, the voxel rebuild of a tessellation, the point–triangle distance, the
+    compiled mesh core (weld, clean-up, bodies, edges, unique rows, volumes) and the MAT
+    remesh's edge collapse once on a small sphere; returns the seconds it took."""
     import trimesh
 
     started = time.perf_counter()
@@ -522,4 +522,9 @@ def compile_kernels() -> float:
     unique_ints(mesh.faces[:, 0])
     unique_int_rows(mesh.faces)
     unique_int_rows(np.array([[np.iinfo(np.int64).min, 0], [np.iinfo(np.int64).max, 1]]))
+    from pipeline.medial.collapse import collapse_short_edges
+
+    # the MAT remesh's sliver collapse: an edge of the sphere's is shorter than this
+    collapse_short_edges(mesh, 0.5 * float(mesh.edge_lengths.max()), sharp_deg=60.0,
+                         max_turn_deg=30.0)
     return time.perf_counter() - started
