@@ -215,5 +215,9 @@ MAT_COARSE_STAGE_SCALE: float = 0.95
 #: collapsed surface is what the stages project onto: at 0.25 its coarser hole chords cost
 #: the drilled plate 0.015 % more volume change than 0.15).
 MAT_COLLAPSE_EDGE_FRACTION: float = 0.15
+#: Large facets are midpoint-subdivided (the remesh as it was) while that makes at most
+#: this many times the faces the target edge gives the area; beyond, the coarse-to-fine
+#: stages (the sliver-fan box: 6.5 x, remeshed in 87 s).
+MAT_SUBDIVISION_MAX_FACE_RATIO: float = 3.0
 #: Large facets: a collapse may turn no remaining face by more than this (degrees).
 MAT_COLLAPSE_MAX_TURN_DEG: float = 10.0

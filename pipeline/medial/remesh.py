@@ -58,6 +58,7 @@ from pipeline.tolerances import (
     MAT_REMESH_ITERATIONS,
     MAT_SHARP_EDGE_DEG,
     MAT_STAGE_ITERATIONS,
+    MAT_SUBDIVISION_MAX_FACE_RATIO,
     TAUBIN_MAX_STEPS,
     TAUBIN_MIN_STEPS,
     TAUBIN_STEPS_PER_VOXEL,
@@ -96,13 +97,18 @@ def remesh_for_mat(mesh: Mesh, *, max_vertices: int = MAT_MAX_VERTICES,
     clock = time.perf_counter()
     stages = remesh_stages(float(mesh.edge_lengths.max()), target)
     reference, n_collapsed = mesh, 0
-    if len(stages) > 1:
-        reference, n_collapsed = collapse_short_edges(
-            mesh, MAT_COLLAPSE_EDGE_FRACTION * target, sharp_deg=MAT_SHARP_EDGE_DEG,
-            max_turn_deg=MAT_COLLAPSE_MAX_TURN_DEG)
-        clock = _lap(seconds, "collapse", clock)
-    ms = _remesh(reference, stages)
-    clock = _lap(seconds, "remesh", clock)
+    ms = _subdivided_remesh(mesh, target) if len(stages) > 1 else None
+    if ms is not None:
+        stages = [(target, MAT_REMESH_ITERATIONS)]
+        clock = _lap(seconds, "remesh", clock)
+    else:
+        if len(stages) > 1:
+            reference, n_collapsed = collapse_short_edges(
+                mesh, MAT_COLLAPSE_EDGE_FRACTION * target, sharp_deg=MAT_SHARP_EDGE_DEG,
+                max_turn_deg=MAT_COLLAPSE_MAX_TURN_DEG)
+            clock = _lap(seconds, "collapse", clock)
+        ms = _remesh(reference, stages)
+        clock = _lap(seconds, "remesh", clock)
     ms.apply_coord_taubin_smoothing(lambda_=0.5, mu=-0.53, stepsmoothnum=int(steps))
     smoothed = from_meshset(ms)
     clock = _lap(seconds, "smooth", clock)
@@ -169,6 +175,33 @@ def remesh_stages(longest_edge_mm: float, target: float) -> list[tuple[float, in
     coarse = [target * 2.0**k * MAT_COARSE_STAGE_SCALE for k in range(levels, 0, -1)]
     return ([(coarse[0], first)] + [(t, MAT_STAGE_ITERATIONS) for t in coarse[1:]]
             + [(target, MAT_STAGE_ITERATIONS)])
+
+
+def _subdivided_remesh(mesh: Mesh, target: float):  # noqa: ANN202 - pymeshlab
+    """The remesh of large facets as it was before the coarse-to-fine stages: midpoint
+    subdivision of the edges over 2 x target, then the isotropic remesh with its surface
+    check — kept while the subdivision stays within ``MAT_SUBDIVISION_MAX_FACE_RATIO`` x
+    the faces the target edge gives the area (None beyond: the coarse-to-fine stages).
+
+    The stages changed the medial sheets of the analytical tests' CAD plates enough
+    that analytical lost them (a tapered rod's sweep in two solids, a plate's thickness
+    variant 0.6 % thin); where the subdivision is cheap the old samples stay. On a
+    sliver-fan box it made 192k faces of 1,276 (6.5 x the area's 30k) and the remesh
+    took 87 s: that goes through the stages."""
+    import pymeshlab
+
+    longest = float(mesh.edge_lengths.max())
+    ms = to_meshset(mesh)
+    ms.meshing_surface_subdivision_midpoint(
+        iterations=min(10, math.ceil(math.log2(longest / target)) + 1),
+        threshold=pymeshlab.PureValue(2.0 * target))
+    expected = mesh.area_mm2 / (0.433 * target**2)
+    if ms.current_mesh().face_number() > MAT_SUBDIVISION_MAX_FACE_RATIO * expected:
+        return None
+    ms.meshing_isotropic_explicit_remeshing(iterations=MAT_REMESH_ITERATIONS,
+                                            targetlen=pymeshlab.PureValue(target),
+                                            featuredeg=MAT_SHARP_EDGE_DEG, checksurfdist=True)
+    return ms
 
 
 def _remesh(reference: Mesh, stages: list[tuple[float, int]]):  # noqa: ANN202 - pymeshlab
