@@ -13,13 +13,15 @@ edges.
    split/collapse/flip/relax, feature edges above ``MAT_SHARP_EDGE_DEG`` kept),
    ``MAT_REMESH_ITERATIONS`` passes.
    *Large facets* (a CAD tessellation: edges needing more than
-   ``MAT_LARGE_FACET_SPLITS`` halvings, which the remesher makes one per pass): the
+   ``MAT_LARGE_FACET_SPLITS`` halvings, which the remesher makes one per pass) are
+   midpoint-subdivided first, as before, while that stays within
+   ``MAT_SUBDIVISION_MAX_FACE_RATIO`` × the faces the area needs; beyond, the
    slivers' short edges are collapsed first (:mod:`pipeline.medial.collapse`), then
    the remesh runs coarse to fine — targets ``2^k × target`` for k = K … 0
    (K ≤ ``MAT_COARSE_LEVELS``), each stage's vertices projected back onto the
    collapsed input — so the passes that split the long edges run on a small mesh and the
    work is bounded by the vertex budget, not by the facets' size. (The midpoint
-   subdivision this replaces made 192k faces of a 1,276-triangle box first.)
+   subdivision made 192k faces of a 1,276-triangle sliver box.)
 2. *Taubin λ|μ smoothing* (Taubin 1995) with a bounded step count from the
    element size: a voxel staircase (most face normals axis-aligned, element
    size ≈ target edge) gets ``ceil(TAUBIN_STEPS_PER_VOXEL · (voxel/edge)²)``
