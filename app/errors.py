@@ -1,7 +1,9 @@
 """The API's error model: every error body is ``{"error": {"code", "message"[, "details"]}}``.
 
 Handlers cover our own :class:`ApiError`, the pipeline's ``InvalidInput`` (the
-STL sniffing at the door), FastAPI's own 404/405/422 and, as a last resort,
+STL sniffing at the door), FastAPI's own 404/405/422, a NUL in any text bound
+for the database (``jobs.db.NulInText``, whatever route it came through) and,
+as a last resort,
 unexpected exceptions (500 ``internal_error``, logged with the traceback).
 """
 
@@ -17,6 +19,7 @@ from fastapi.responses import JSONResponse
 from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from jobs.db import NulInText
 from pipeline.errors import InvalidInput
 
 log = logging.getLogger(__name__)
@@ -95,6 +98,11 @@ async def _database_down(request: Request, exc: Exception) -> JSONResponse:
                           "try again later.", headers={"Retry-After": "5"})
 
 
+async def _nul_in_text(request: Request, exc: Exception) -> JSONResponse:
+    return error_response(422, "nul_in_text", "The request holds a NUL character in a text "
+                          "(a query parameter, a header or a form field); remove it.")
+
+
 async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
     log.error("unhandled error on %s %s", request.method, request.url.path, exc_info=exc)
     return error_response(500, "internal_error", "Internal server error.")
@@ -106,4 +114,5 @@ def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(StarletteHTTPException, _http_error)
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(OperationalError, _database_down)
+    app.add_exception_handler(NulInText, _nul_in_text)
     app.add_exception_handler(Exception, _unexpected)

@@ -9,7 +9,6 @@ no files behind.
 from __future__ import annotations
 
 import hashlib
-import json
 import logging
 import re
 import time
@@ -27,6 +26,7 @@ from jobs.limits import ANONYMOUS_SCOPE, IdempotencyConflict, IdempotencyStore
 from jobs.params import InvalidParams, JobParams, parse_params
 from jobs.queue import enqueue_reconstruct
 from jobs.runtime import Runtime
+from jobs.safejson import UnsafeJson, loads
 from jobs.settings import Settings
 from jobs.webhooks import InvalidCallback, check_callback_url
 from pipeline.errors import InvalidInput
@@ -34,6 +34,8 @@ from pipeline.ingest.stl import read_stl
 
 log = logging.getLogger(__name__)
 
+#: bytes of a load case (JSON; its node sets are lists of coordinates or ids)
+MAX_LOAD_CASE_BYTES = 16 << 20
 MESH_PARTS = ("file", "design_space", "non_design")
 TEXT_PARTS = ("params", "callback_url")
 #: what an Idempotency-Key may look like (printable ASCII, no spaces)
@@ -73,9 +75,9 @@ def check_stl(path: Path, max_triangles: int, *, part: str | None) -> None:
 
 def check_load_case(part: Part) -> None:
     try:
-        data = json.loads(part.read_text())
-    except json.JSONDecodeError as exc:
-        raise ApiError(422, "invalid_load_case", f"load_case is not valid JSON: {exc}") from exc
+        data = loads(part.path.read_bytes(), max_bytes=MAX_LOAD_CASE_BYTES)
+    except UnsafeJson as exc:
+        raise ApiError(422, "invalid_load_case", f"load_case is refused: {exc}.") from exc
     if not isinstance(data, dict):
         raise ApiError(422, "invalid_load_case", "load_case must be a JSON object.")
 
@@ -109,11 +111,14 @@ def checked_callback(settings: Settings, url: str | None) -> str | None:
 
 
 def fingerprint(parts: dict[str, Part]) -> str:
-    """SHA-256 over the parts' names and contents: equal for equal bodies, whatever
-    the multipart boundary or part order."""
+    """SHA-256 over the parts' names, file names and contents: equal for equal bodies,
+    whatever the multipart boundary or part order. The file name counts: the job shows
+    it, and a load case with several cases picks its case by the model's file name."""
     digest = hashlib.sha256()
     for name in sorted(parts):
-        digest.update(f"{name}\0{parts[name].size}\0".encode())
+        filename = parts[name].filename
+        shown = "-" if filename is None else f"={filename}"  # no file name != an empty one
+        digest.update(f"{name}\0{shown}\0{parts[name].size}\0".encode("utf-8", "replace"))
         with open(parts[name].path, "rb") as handle:
             while chunk := handle.read(1 << 20):
                 digest.update(chunk)

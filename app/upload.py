@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from python_multipart.exceptions import MultipartParseError
+from python_multipart.exceptions import FormParserError
 from python_multipart.multipart import MultipartParser, parse_options_header
 from starlette.requests import ClientDisconnect
 
@@ -27,6 +27,9 @@ from app.errors import ApiError
 
 #: bytes a text part (``params``) may have
 TEXT_PART_LIMIT = 1 << 20
+#: longest multipart boundary accepted: python-multipart's own limit (RFC 2046 says 70;
+#: some clients use more)
+MAX_BOUNDARY_LENGTH = 256
 
 
 @dataclass
@@ -76,16 +79,16 @@ class MultipartUpload:
                    stream: AsyncIterator[bytes]) -> dict[str, Part]:
         boundary = _boundary(content_type)
         _check_declared_length(content_length, self.max_bytes)
-        parser = MultipartParser(boundary, callbacks=self._callbacks())  # type: ignore[arg-type]
         received = 0
         try:
+            parser = MultipartParser(boundary, callbacks=self._callbacks())  # type: ignore[arg-type]
             async for chunk in stream:
                 received += len(chunk)
                 if received > self.max_bytes:
                     raise _too_large(self.max_bytes)
                 parser.write(chunk)
             parser.finalize()
-        except MultipartParseError as exc:
+        except FormParserError as exc:  # every parser error, also a refused boundary
             raise ApiError(422, "invalid_request", f"Malformed multipart body: {exc}") from exc
         except ClientDisconnect as exc:
             message = "The client disconnected during the upload."
@@ -157,6 +160,9 @@ def _boundary(content_type: str | None) -> bytes:
     boundary = options.get(b"boundary")
     if not boundary:
         raise ApiError(422, "invalid_request", "The multipart Content-Type has no boundary.")
+    if len(boundary) > MAX_BOUNDARY_LENGTH:
+        raise ApiError(422, "invalid_request", f"The multipart boundary has {len(boundary)} "
+                       f"characters; at most {MAX_BOUNDARY_LENGTH} (RFC 2046 allows 70).")
     return boundary
 
 

@@ -16,6 +16,7 @@ import json
 from typing import Any
 
 from celery import Celery
+from fastapi import Request
 
 from app.errors import ApiError
 from app.submission import checked_callback, create_once
@@ -24,12 +25,34 @@ from jobs.limits import IdempotencyStore
 from jobs.params import InvalidParams, JobParams, validate_params
 from jobs.queue import enqueue_reconstruct
 from jobs.runtime import Runtime
+from jobs.safejson import UnsafeJson, loads
 from jobs.settings import Settings
 from jobs.states import JobStatus
 
 #: fields of JobParams the stored analysis depends on (ingest, prepare, medial)
 ANALYSIS_FIELDS = ("units", "min_island_volume_fraction", "target_faces", "mat_method")
 _BODY_FIELDS = {"params", "callback_url"}
+#: bytes of a variant's JSON body (a few fields; the limit keeps it off the heap)
+MAX_VARIANT_BODY_BYTES = 64 << 10
+
+
+async def read_variant_body(request: Request) -> bytes:
+    """The request body, refused (413) as soon as it passes the limit."""
+    declared = request.headers.get("content-length", "")
+    if declared.isdigit() and int(declared) > MAX_VARIANT_BODY_BYTES:
+        raise _body_too_large()
+    chunks, received = [], 0
+    async for chunk in request.stream():
+        received += len(chunk)
+        if received > MAX_VARIANT_BODY_BYTES:
+            raise _body_too_large()
+        chunks.append(chunk)
+    return b"".join(chunks)
+
+
+def _body_too_large() -> ApiError:
+    return ApiError(413, "body_too_large", f"The body exceeds {MAX_VARIANT_BODY_BYTES} bytes.",
+                    headers={"Connection": "close"})
 
 
 def parse_variant_body(raw: bytes) -> tuple[dict[str, Any], str | None]:
@@ -37,9 +60,9 @@ def parse_variant_body(raw: bytes) -> tuple[dict[str, Any], str | None]:
     if not raw.strip():
         return {}, None
     try:
-        body = json.loads(raw)
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ApiError(422, "invalid_params", "The body is not valid JSON.",
+        body = loads(raw, max_bytes=MAX_VARIANT_BODY_BYTES)
+    except UnsafeJson as exc:
+        raise ApiError(422, "invalid_params", f"The body is refused: {exc}.",
                        [{"loc": [], "msg": str(exc)}]) from exc
     if not isinstance(body, dict):
         raise ApiError(422, "invalid_params", 'The body must be a JSON object {"params": {...}}.')

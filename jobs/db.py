@@ -19,18 +19,38 @@ _PG_MIGRATION_LOCK = 7_212_002_001
 SQLITE_BUSY_TIMEOUT_MS = 30_000
 
 
+class NulInText(ValueError):
+    """A text bound for the database holds a NUL character (PostgreSQL cannot store one)."""
+
+
 def make_engine(url: str) -> Engine:
-    """An engine for ``url``; SQLite gets WAL, a busy timeout and foreign keys."""
+    """An engine for ``url``; SQLite gets WAL, a busy timeout and foreign keys.
+
+    Both refuse a statement whose text parameters hold a NUL (:class:`NulInText`,
+    before anything is sent), so a NUL from a query string or a form field is the
+    same refusal on either backend, not a ``DataError`` on PostgreSQL only.
+    """
     if url.startswith("sqlite"):
         _ensure_sqlite_parent(url)
         engine = create_engine(
             url, connect_args={"timeout": SQLITE_BUSY_TIMEOUT_MS / 1000, "check_same_thread": False}
         )
         event.listen(engine, "connect", _sqlite_pragmas)
-        return engine
-    if url.startswith("postgresql://"):
-        url = "postgresql+psycopg://" + url.removeprefix("postgresql://")
-    return create_engine(url, pool_pre_ping=True, pool_size=5, max_overflow=5)
+    else:
+        if url.startswith("postgresql://"):
+            url = "postgresql+psycopg://" + url.removeprefix("postgresql://")
+        engine = create_engine(url, pool_pre_ping=True, pool_size=5, max_overflow=5)
+    event.listen(engine, "before_cursor_execute", _refuse_nul)
+    return engine
+
+
+def _refuse_nul(_conn: Any, _cursor: Any, _statement: str, parameters: Any, _context: Any,
+                executemany: bool) -> None:
+    for row in (parameters if executemany else (parameters,)):
+        values = row.values() if isinstance(row, dict) else (row or ())
+        for value in values:
+            if isinstance(value, str) and "\0" in value:
+                raise NulInText("text must not contain NUL characters")
 
 
 def _ensure_sqlite_parent(url: str) -> None:

@@ -95,6 +95,12 @@ def stage_name(stage: str) -> str:
     return stage.split(":", 1)[0].strip()
 
 
+def _no_nul(text: str | None) -> str | None:
+    """A text the service itself writes (an error message, a progress label) with any
+    NUL shown as ``\\0``: the engine refuses NUL (jobs.db), which is for client input."""
+    return text.replace("\0", "\\0") if text is not None else None
+
+
 def new_job_id() -> str:
     return uuid.uuid4().hex
 
@@ -231,7 +237,7 @@ class Ledger:
         caller sees in the returned status.
         """
         fraction = min(max(float(fraction), 0.0), 1.0)
-        stage = stage[:STAGE_LABEL_MAX]
+        stage = (_no_nul(stage) or "")[:STAGE_LABEL_MAX]
         now = utcnow()
         with self._session() as session:
             job = session.get(Job, job_id, with_for_update=True)
@@ -302,8 +308,8 @@ class Ledger:
         if not status.is_terminal:
             raise ValueError(f"{status} is not a terminal state")
         now = utcnow()
-        values: dict[str, Any] = dict(finished_at=now, error_code=error_code,
-                                      error_message=error_message)
+        values: dict[str, Any] = dict(finished_at=now, error_code=_no_nul(error_code),
+                                      error_message=_no_nul(error_message))
         if status is JobStatus.SUCCEEDED:
             values["fraction"] = 1.0
         with self._session() as session:
@@ -360,7 +366,8 @@ class Ledger:
             if session.get(Job, job_id) is None:
                 return  # deleted meanwhile
             session.add(WebhookDelivery(job_id=job_id, attempt=attempt, url=url, at=utcnow(),
-                                        status_code=status_code, error=error, seconds=seconds))
+                                        status_code=status_code, error=_no_nul(error),
+                                        seconds=seconds))
 
     def delete_artifacts(self, job_id: str) -> None:
         with self._session() as session:

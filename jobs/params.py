@@ -8,11 +8,12 @@ importing the pipeline (the API must not); the worker maps it across with
 
 from __future__ import annotations
 
-import json
 from enum import StrEnum
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from jobs.safejson import UnsafeJson, loads
 
 
 class StrategyName(StrEnum):
@@ -68,9 +69,9 @@ def parse_params(raw: str | bytes | None) -> JobParams:
     if raw is None or not raw.strip():
         return JobParams()
     try:
-        data = json.loads(raw)
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InvalidParams("params is not valid JSON.", [{"loc": [], "msg": str(exc)}]) from exc
+        data = loads(raw)
+    except UnsafeJson as exc:
+        raise InvalidParams(f"params is refused: {exc}.", [{"loc": [], "msg": str(exc)}]) from exc
     if not isinstance(data, dict):
         raise InvalidParams("params must be a JSON object.", [{"loc": [], "msg": "not an object"}])
     return validate_params(data)

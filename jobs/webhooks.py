@@ -57,6 +57,8 @@ def check_callback_url(url: str, *, allow_private: bool) -> str:
     url = url.strip()
     if not url or len(url) > MAX_URL_LENGTH:
         raise InvalidCallback("callback_url must be 1 to 2048 characters")
+    if any(ord(ch) < 0x21 or ord(ch) == 0x7F for ch in url):
+        raise InvalidCallback("callback_url must not contain spaces or control characters")
     try:
         parts = urlsplit(url)
         port = parts.port

@@ -23,6 +23,7 @@ from app.upload import MultipartUpload
 from app.variants import (
     check_parent,
     parse_variant_body,
+    read_variant_body,
     submit_variant,
     variant_callback,
     variant_params,
@@ -128,7 +129,7 @@ async def submit_variant_job(
     ``Idempotency-Key`` as on ``POST /v1/jobs``.
     """
     key = check_idempotency_key(idempotency_key)
-    raw = await request.body()
+    raw = await read_variant_body(request)
     parent = await run_in_threadpool(load_job, runtime, job_id, caller.tenant)
     changes, requested_callback = parse_variant_body(raw)
     check_parent(parent)

@@ -97,6 +97,10 @@ def test_idempotency_key_across_two_api_processes(
                        data={"params": json.dumps({"target_faces": 100})})
     assert other.status_code == 409
     assert other.json()["error"]["code"] == "idempotency_key_reused"
+    renamed = httpx.post(f"{one.base_url}/v1/jobs", files={"file": ("other.stl", box_stl())},
+                         headers=headers)  # same bytes, other file name: not a replay (F9)
+    assert renamed.status_code == 409
+    assert renamed.json()["error"]["code"] == "idempotency_key_reused"
     assert httpx.get(f"{one.base_url}/v1/jobs").json()["total"] == 1
 
 

@@ -63,3 +63,34 @@ def test_count_lying_in_a_header_the_size_matches_is_refused(client: TestClient)
     r = client.post("/v1/jobs", files={"file": ("lie.stl", data)})
     assert r.status_code == 422
     assert r.json()["error"]["code"] in {"too_many_triangles", "triangle_count_mismatch"}
+
+
+def test_idempotency_fingerprint_includes_the_file_name(client: TestClient) -> None:
+    """Issue 17 F9: the same key and bytes under another file name is another request
+    (the job shows the name; a multi-case load case picks its case by it)."""
+    headers = {"Idempotency-Key": "run-42"}
+    first = client.post("/v1/jobs", files={"file": ("left.stl", box_stl())}, headers=headers)
+    again = client.post("/v1/jobs", files={"file": ("left.stl", box_stl())}, headers=headers)
+    other = client.post("/v1/jobs", files={"file": ("right.stl", box_stl())}, headers=headers)
+    assert first.status_code == again.status_code == 202
+    assert again.headers["idempotent-replayed"] == "true"
+    assert again.json()["id"] == first.json()["id"]
+    assert other.status_code == 409, other.text
+    assert other.json()["error"]["code"] == "idempotency_key_reused"
+    lc = {"load_case": ("cases.json", b'{"cases": []}')}
+    renamed = client.post("/v1/jobs", files={"file": ("left.stl", box_stl()), **lc},
+                          headers={"Idempotency-Key": "run-43"})
+    assert renamed.status_code == 202, renamed.text
+    lc_other = {"load_case": ("other.json", b'{"cases": []}')}
+    r = client.post("/v1/jobs", files={"file": ("left.stl", box_stl()), **lc_other},
+                    headers={"Idempotency-Key": "run-43"})
+    assert r.status_code == 409 and r.json()["error"]["code"] == "idempotency_key_reused"
+    assert client.get("/v1/jobs").json()["total"] == 2
+
+
+def test_nul_in_any_text_bound_for_the_ledger_is_a_422(client: TestClient) -> None:
+    """Issue 17 F4: the engine refuses NUL in every text parameter (jobs.db), so the
+    answer is the same on SQLite as on PostgreSQL, whatever the route."""
+    for path in ("/v1/jobs?parent_id=%00", "/v1/jobs?parent_id=ab%00cd"):
+        r = client.get(path)
+        assert r.status_code == 422 and r.json()["error"]["code"] == "nul_in_text", r.text

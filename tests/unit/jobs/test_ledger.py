@@ -176,3 +176,20 @@ def test_sub_steps_are_timed_under_their_stage(ledger: Ledger) -> None:
     job = ledger.finish(job_id, JobStatus.SUCCEEDED)
     assert [s.stage for s in job.stages] == ["ingest", "prepare", "export"]
     assert job.stage == "done"
+
+
+def test_nul_in_a_text_parameter_is_refused_on_both_backends(ledger: Ledger) -> None:
+    """Issue 17 F4: the engine refuses client text with NUL before the driver sees it
+    (PostgreSQL would raise DataError); texts the service writes keep it visible."""
+    from jobs.db import NulInText
+
+    with pytest.raises(NulInText):
+        ledger.list(parent_id="ab\0cd")
+    with pytest.raises(NulInText):
+        ledger.create({}, {}, callback_url="http://example.com/\0")
+    assert ledger.list()[1] == 0
+    job_id = _new(ledger)
+    ledger.start_attempt(job_id, worker="host:1")
+    assert ledger.record_progress(job_id, "prepare: a\0b", 0.5) is JobStatus.RUNNING
+    job = ledger.finish(job_id, JobStatus.FAILED, error_code="bad", error_message="x\0y")
+    assert job.stage == "prepare: a\\0b" and job.error_message == "x\\0y"

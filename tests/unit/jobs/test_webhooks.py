@@ -58,6 +58,10 @@ def test_allow_private_accepts_loopback_but_still_checks_the_scheme() -> None:
     assert check_callback_url("http://127.0.0.1:9000/hook", allow_private=True)
     with pytest.raises(InvalidCallback):
         check_callback_url("gopher://127.0.0.1/", allow_private=True)
+    for url in ("http://127.0.0.1/\0hook", "http://127.0.0.1/a b", "http://127.0.0.1/\x7f",
+                "http://127.0.0.1\0.example.com/"):  # NUL, space, DEL: even if private is ok
+        with pytest.raises(InvalidCallback, match="control characters"):
+            check_callback_url(url, allow_private=True)
 
 
 def test_public_ip_literal_is_accepted() -> None:
