@@ -9,7 +9,7 @@ from fastapi import FastAPI
 
 from app.errors import install_error_handlers
 from app.routers import artifacts, events, health, jobs, metrics, web
-from app.upload import remove_stale_uploads
+from app.staging import UploadStaging
 from jobs.keys import KeyStore
 from jobs.limits import IdempotencyStore, RateLimiter
 from jobs.logs import configure_logging
@@ -32,11 +32,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.limiter = RateLimiter(engine, requests=settings.rate_limit_requests,
                                         window_s=settings.rate_limit_window_s)
         app.state.idempotency = IdempotencyStore(engine, ttl_s=settings.idempotency_ttl_s)
-        remove_stale_uploads(settings.upload_tmp_dir)
+        app.state.staging = staging = UploadStaging(settings.upload_tmp_dir,
+                                                    settings.upload_owners_dir).open()
         app.state.celery = make_celery(settings)
         watchdog = Watchdog(runtime, app.state.celery).start()
         yield
         watchdog.stop()
+        staging.close()
         app.state.runtime.ledger.engine.dispose()
 
     app = FastAPI(title="to2cad", version="0.1.0", lifespan=lifespan,

@@ -2,7 +2,8 @@
 
 FastAPI's ``UploadFile`` would read the whole body before our code runs, so
 ``POST /v1/jobs`` feeds ``request.stream()`` to python-multipart's push parser
-and writes each part to a temporary file in the data directory. A declared
+and writes each part to a temporary file in the data directory (named after
+the process that owns it: app/staging.py). A declared
 ``Content-Length`` over the limit is refused before reading anything; without
 one, the byte count is checked chunk by chunk and the request is refused (413)
 as soon as it passes the limit. On any error every temporary file is removed.
@@ -13,7 +14,6 @@ from __future__ import annotations
 import os
 import re
 import tempfile
-import time
 from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +24,7 @@ from python_multipart.multipart import MultipartParser, parse_options_header
 from starlette.requests import ClientDisconnect
 
 from app.errors import ApiError
+from app.staging import PART_PREFIX, PART_SUFFIX
 
 #: bytes a text part (``params``) may have
 TEXT_PART_LIMIT = 1 << 20
@@ -51,8 +52,8 @@ class MultipartUpload:
     """Collects the parts of one request into temporary files; use as a context manager."""
 
     def __init__(self, tmp_dir: Path, *, file_parts: set[str], text_parts: set[str],
-                 max_bytes: int) -> None:
-        self.tmp_dir, self.max_bytes = tmp_dir, max_bytes
+                 max_bytes: int, part_prefix: str = PART_PREFIX) -> None:
+        self.tmp_dir, self.max_bytes, self.part_prefix = tmp_dir, max_bytes, part_prefix
         self.file_parts, self.text_parts = file_parts, text_parts
         self.parts: dict[str, Part] = {}
         self._current: Part | None = None
@@ -134,7 +135,8 @@ class MultipartUpload:
             raise ApiError(422, "duplicate_part", f"Part {name!r} was sent twice.")
         raw_filename = options.get(b"filename")
         filename = raw_filename.decode("utf-8", "replace") if raw_filename is not None else None
-        fd, path = tempfile.mkstemp(dir=self.tmp_dir, prefix=f".upload-{name}-", suffix=".part")
+        fd, path = tempfile.mkstemp(dir=self.tmp_dir, prefix=f"{self.part_prefix}{name}-",
+                                    suffix=PART_SUFFIX)
         self._handle = os.fdopen(fd, "wb")
         self._current = self.parts[name] = Part(name, filename, Path(path))
 
@@ -179,20 +181,6 @@ def _too_large(max_bytes: int) -> ApiError:
     return ApiError(413, "upload_too_large",
                     f"The upload exceeds the limit of {max_bytes / (1024 * 1024):g} MB.",
                     headers={"Connection": "close"})
-
-
-def remove_stale_uploads(tmp_dir: Path, *, older_than_s: float = 3600.0) -> int:
-    """Delete upload temp files a killed process left behind; returns how many."""
-    cutoff = time.time() - older_than_s
-    removed = 0
-    for path in tmp_dir.glob(".upload-*.part"):
-        try:
-            if path.stat().st_mtime < cutoff:
-                path.unlink()
-                removed += 1
-        except FileNotFoundError:
-            continue
-    return removed
 
 
 def safe_filename(name: str | None, default: str) -> str:

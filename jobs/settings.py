@@ -155,6 +155,11 @@ class Settings(BaseSettings):
     def upload_tmp_dir(self) -> Path:
         return self.data_dir / "tmp"
 
+    @property
+    def upload_owners_dir(self) -> Path:
+        """Lock files of the API processes owning parts in ``upload_tmp_dir`` (app.staging)."""
+        return self.data_dir / "uploaders"
+
     def broker_transport_options(self) -> dict[str, Any]:
         """Options for kombu: the visibility timeout, plus folders for the embedded broker."""
         options: dict[str, Any] = {"visibility_timeout": self.broker_visibility_timeout_s}
@@ -179,7 +184,8 @@ class Settings(BaseSettings):
 
     def ensure_directories(self) -> None:
         """Create the data directory tree (idempotent)."""
-        for folder in (self.data_dir, self.storage_dir, self.upload_tmp_dir):
+        for folder in (self.data_dir, self.storage_dir, self.upload_tmp_dir,
+                       self.upload_owners_dir):
             folder.mkdir(parents=True, exist_ok=True)
         if self.is_embedded_broker:
             for name in ("queue", "processed", "control"):

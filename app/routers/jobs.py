@@ -69,8 +69,8 @@ async def submit_job(
     settings = runtime.settings
     key = check_idempotency_key(idempotency_key)
     with MultipartUpload(settings.upload_tmp_dir, file_parts=set(MESH_PARTS) | {"load_case"},
-                         text_parts=set(TEXT_PARTS), max_bytes=settings.max_upload_bytes
-                         ) as upload:
+                         text_parts=set(TEXT_PARTS), max_bytes=settings.max_upload_bytes,
+                         part_prefix=request.app.state.staging.part_prefix) as upload:
         parts = await upload.read(request.headers.get("content-type"),
                                   request.headers.get("content-length"), request.stream())
         params = await run_in_threadpool(validate_parts, parts, settings.max_triangles)
