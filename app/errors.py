@@ -20,6 +20,7 @@ from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from jobs.db import NulInText
+from jobs.storage import StorageUnavailable
 from pipeline.errors import InvalidInput
 
 log = logging.getLogger(__name__)
@@ -103,6 +104,12 @@ async def _nul_in_text(request: Request, exc: Exception) -> JSONResponse:
                           "(a query parameter, a header or a form field); remove it.")
 
 
+async def _storage_down(request: Request, exc: Exception) -> JSONResponse:
+    log.error("storage unavailable on %s %s: %s", request.method, request.url.path, exc)
+    return error_response(503, "storage_unavailable", "The file store is unavailable; "
+                          "try again later.", headers={"Retry-After": "5"})
+
+
 async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
     log.error("unhandled error on %s %s", request.method, request.url.path, exc_info=exc)
     return error_response(500, "internal_error", "Internal server error.")
@@ -115,4 +122,5 @@ def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(OperationalError, _database_down)
     app.add_exception_handler(NulInText, _nul_in_text)
+    app.add_exception_handler(StorageUnavailable, _storage_down)
     app.add_exception_handler(Exception, _unexpected)

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from jobs.db import make_engine, migrate
 from jobs.ledger import Ledger
 from jobs.settings import Settings
-from jobs.storage import LocalStorage, Storage
+from jobs.storage import Storage, open_storage
 
 
 @dataclass(frozen=True)
@@ -23,4 +23,4 @@ def open_runtime(settings: Settings, *, apply_migrations: bool = True) -> Runtim
     engine = make_engine(settings.effective_database_url)
     if apply_migrations:
         migrate(engine, lock_dir=settings.data_dir)
-    return Runtime(settings, Ledger(engine), LocalStorage(settings.storage_dir))
+    return Runtime(settings, Ledger(engine), open_storage(settings))

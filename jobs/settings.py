@@ -11,9 +11,9 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from jobs.tasks import DEFAULT_QUEUE
@@ -29,6 +29,26 @@ class Settings(BaseSettings):
     data_dir: Path = Field(default=Path("./data"), description="Ledger, broker and artifacts.")
     database_url: str | None = Field(default=None, description="Unset: SQLite in data_dir.")
     broker_url: str | None = Field(default=None, description="Unset: filesystem broker.")
+    # -- where inputs and artifacts live (docs/architecture.md, "Storage")
+    storage_url: str | None = Field(
+        default=None, pattern=r"^s3://[a-z0-9][a-z0-9.-]{1,61}[a-z0-9](/[A-Za-z0-9_.\-/]*)?$",
+        description="s3://bucket/prefix (an S3-compatible object store); unset: data_dir/jobs.")
+    s3_endpoint_url: str | None = Field(default=None, pattern=r"^https?://",
+                                        description="Unset: AWS's own endpoint.")
+    s3_public_endpoint_url: str | None = Field(
+        default=None, pattern=r"^https?://",
+        description="Endpoint in presigned download URLs, as clients reach it; "
+                    "unset: s3_endpoint_url.")
+    s3_region: str = Field(default="us-east-1", pattern=r"^[a-z0-9-]{1,32}$")
+    s3_access_key_id: str | None = Field(default=None,
+                                         description="Unset: boto3's credential chain.")
+    s3_secret_access_key: SecretStr | None = Field(default=None)
+    s3_addressing_style: Literal["auto", "path", "virtual"] = "auto"
+    s3_presign_downloads: bool = Field(
+        default=False, description="Redirect downloads to presigned URLs (else streamed).")
+    s3_presign_expiry_s: int = Field(default=900, ge=10, le=7 * 86_400)
+    s3_max_attempts: int = Field(default=5, ge=1, le=20,
+                                 description="Tries per S3 request (backoff between).")
     max_upload_mb: float = Field(default=200, gt=0, le=4096)
     max_triangles: int = Field(default=5_000_000, ge=1, le=100_000_000)
     task_soft_time_limit_s: float = Field(default=1800, gt=0)
@@ -76,7 +96,8 @@ class Settings(BaseSettings):
 
     @field_validator("database_url", "broker_url", "webhook_secret", "task_memory_limit_mb",
                      "public_url", "heartbeat_timeout_s", "heartbeat_interval_s",
-                     mode="before")
+                     "storage_url", "s3_endpoint_url", "s3_public_endpoint_url",
+                     "s3_access_key_id", "s3_secret_access_key", mode="before")
     @classmethod
     def _blank_is_unset(cls, value: Any) -> Any:
         if isinstance(value, str) and not value.strip():
@@ -114,6 +135,15 @@ class Settings(BaseSettings):
                 "TO2CAD_HEARTBEAT_TIMEOUT_S must be shorter than the broker visibility timeout")
         return self
 
+    @model_validator(mode="after")
+    def _s3_credentials_are_paired(self) -> Settings:
+        if (self.s3_access_key_id is None) != (self.s3_secret_access_key is None):
+            raise ValueError("TO2CAD_S3_ACCESS_KEY_ID and TO2CAD_S3_SECRET_ACCESS_KEY go "
+                             "together (set both, or neither for boto3's credential chain)")
+        if self.storage_url is not None and ".." in self.storage_url:
+            raise ValueError("TO2CAD_STORAGE_URL must not contain '..'")
+        return self
+
     # -- derived values ---------------------------------------------------
 
     @property
@@ -149,7 +179,17 @@ class Settings(BaseSettings):
 
     @property
     def storage_dir(self) -> Path:
+        """The local storage folder (used when ``storage_url`` is unset)."""
         return self.data_dir / "jobs"
+
+    @property
+    def s3_bucket_and_prefix(self) -> tuple[str, str]:
+        """``storage_url`` split into the bucket and a key prefix ending in ``/`` (or "")."""
+        if self.storage_url is None:
+            raise ValueError("TO2CAD_STORAGE_URL is not set")
+        bucket, _, prefix = self.storage_url.removeprefix("s3://").partition("/")
+        prefix = prefix.strip("/")
+        return bucket, f"{prefix}/" if prefix else ""
 
     @property
     def upload_tmp_dir(self) -> Path:
@@ -184,8 +224,10 @@ class Settings(BaseSettings):
 
     def ensure_directories(self) -> None:
         """Create the data directory tree (idempotent)."""
-        for folder in (self.data_dir, self.storage_dir, self.upload_tmp_dir,
-                       self.upload_owners_dir):
+        folders = [self.data_dir, self.upload_tmp_dir, self.upload_owners_dir]
+        if self.storage_url is None:
+            folders.append(self.storage_dir)
+        for folder in folders:
             folder.mkdir(parents=True, exist_ok=True)
         if self.is_embedded_broker:
             for name in ("queue", "processed", "control"):

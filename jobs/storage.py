@@ -1,11 +1,13 @@
-"""Artifact and input storage: one interface, a local-directory implementation.
+"""Artifact and input storage: one interface, a local folder or an S3-compatible store.
 
-Layout: ``<root>/<job_id>/<area>/<name>`` with ``area`` ``inputs``,
+Layout: ``<root>/<job_id>/<area>/<name>`` (S3: the key
+``<prefix><job_id>/<area>/<name>``, :mod:`jobs.s3storage`) with ``area`` ``inputs``,
 ``artifacts`` or ``state`` (private intermediate results a variant job reuses,
 e.g. the pipeline's stored analysis; never listed as artifacts). Every write
 goes to a temporary file in the destination folder and is published with
 ``os.replace``, so a reader sees either the old complete file or the new
-complete file, never a partial one. Names are checked against
+complete file, never a partial one (an S3 object, single-part or multipart,
+is visible only once complete). Names are checked against
 a strict pattern: no separators, no ``..``, no hidden files.
 """
 
@@ -17,9 +19,13 @@ import re
 import shutil
 import tempfile
 from abc import ABC, abstractmethod
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
+
+if TYPE_CHECKING:
+    from jobs.settings import Settings
 
 Area = Literal["inputs", "artifacts", "state"]
 AREAS: tuple[Area, ...] = ("inputs", "artifacts", "state")
@@ -52,6 +58,13 @@ class UnsafeName(ValueError):
     """A job id or file name that could escape the storage root."""
 
 
+class StorageUnavailable(OSError):
+    """The store could not be reached or refused a request (after its retries).
+
+    An ``OSError``, so that a failed artifact write takes the same path as a full disk.
+    """
+
+
 def media_type_for(name: str) -> str:
     return MEDIA_TYPES.get(Path(name).suffix.lower(), "application/octet-stream")
 
@@ -76,6 +89,18 @@ class StoredObject:
     sha256: str
 
 
+@dataclass(frozen=True)
+class Download:
+    """How the API hands one stored file to a client: exactly one of ``path`` (a local
+    file, served with ranges), ``chunks`` (a stream from the store) or ``url`` (a
+    presigned URL to redirect to) is set."""
+
+    size: int | None
+    path: Path | None = None
+    chunks: Iterator[bytes] | None = None
+    url: str | None = None
+
+
 class Storage(ABC):
     """Where job inputs and artifacts live."""
 
@@ -90,8 +115,8 @@ class Storage(ABC):
     def read_bytes(self, job_id: str, area: Area, name: str) -> bytes: ...
 
     @abstractmethod
-    def local_path(self, job_id: str, area: Area, name: str) -> Path:
-        """A path the API can stream from (raises FileNotFoundError if absent)."""
+    def download(self, job_id: str, area: Area, name: str, *, media_type: str) -> Download:
+        """What the API serves for one file (raises FileNotFoundError if absent)."""
 
     @abstractmethod
     def exists(self, job_id: str, area: Area, name: str) -> bool: ...
@@ -102,6 +127,19 @@ class Storage(ABC):
     @abstractmethod
     def delete_area(self, job_id: str, area: Area) -> None:
         """Remove every file of one area of a job (best effort)."""
+
+    @abstractmethod
+    def ping(self) -> None:
+        """Raise if the store cannot be used (the readiness probe)."""
+
+
+def open_storage(settings: Settings) -> Storage:
+    """The store the settings name: S3 for ``storage_url``, else ``data_dir/jobs``."""
+    if settings.storage_url is None:
+        return LocalStorage(settings.storage_dir)
+    from jobs.s3storage import S3Storage  # boto3 only where it is used
+
+    return S3Storage.from_settings(settings)
 
 
 class LocalStorage(Storage):
@@ -133,7 +171,7 @@ class LocalStorage(Storage):
                 os.fsync(handle.fileno())
             os.replace(tmp, target)
         except BaseException:
-            _unlink_quietly(Path(tmp))
+            unlink_quietly(Path(tmp))
             raise
         return StoredObject(name, len(data), media_type_for(name), digest)
 
@@ -142,7 +180,7 @@ class LocalStorage(Storage):
         """Store the file at ``source``; with ``move`` it is renamed into place if possible."""
         target = self._path(job_id, area, name)
         target.parent.mkdir(parents=True, exist_ok=True)
-        digest, size = _hash_file(Path(source))
+        digest, size = hash_file(Path(source))
         if move:
             try:
                 os.replace(source, target)
@@ -158,20 +196,25 @@ class LocalStorage(Storage):
                 os.fsync(out.fileno())
             os.replace(tmp, target)
         except BaseException:
-            _unlink_quietly(Path(tmp))
+            unlink_quietly(Path(tmp))
             raise
         if move:
-            _unlink_quietly(Path(source))
+            unlink_quietly(Path(source))
         return StoredObject(name, size, media_type_for(name), digest)
 
     def read_bytes(self, job_id: str, area: Area, name: str) -> bytes:
         return self._path(job_id, area, name).read_bytes()
 
     def local_path(self, job_id: str, area: Area, name: str) -> Path:
+        """The file's path (raises FileNotFoundError if absent)."""
         path = self._path(job_id, area, name)
         if not path.is_file():
             raise FileNotFoundError(path)
         return path
+
+    def download(self, job_id: str, area: Area, name: str, *, media_type: str) -> Download:
+        path = self.local_path(job_id, area, name)
+        return Download(size=path.stat().st_size, path=path)
 
     def exists(self, job_id: str, area: Area, name: str) -> bool:
         return self._path(job_id, area, name).is_file()
@@ -182,8 +225,13 @@ class LocalStorage(Storage):
     def delete_area(self, job_id: str, area: Area) -> None:
         shutil.rmtree(self._path(job_id, area), ignore_errors=True)
 
+    def ping(self) -> None:
+        if not os.access(self.root, os.W_OK | os.X_OK):
+            raise StorageUnavailable(f"storage folder {self.root} is not writable")
 
-def _hash_file(path: Path) -> tuple[str, int]:
+
+def hash_file(path: Path) -> tuple[str, int]:
+    """SHA-256 (hex) and size in bytes of a file, read in 1 MiB chunks."""
     digest, size = hashlib.sha256(), 0
     with open(path, "rb") as handle:
         while chunk := handle.read(_CHUNK):
@@ -192,7 +240,7 @@ def _hash_file(path: Path) -> tuple[str, int]:
     return digest.hexdigest(), size
 
 
-def _unlink_quietly(path: Path) -> None:
+def unlink_quietly(path: Path) -> None:
     try:
         path.unlink()
     except FileNotFoundError:

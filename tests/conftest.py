@@ -13,6 +13,7 @@ import shutil
 import tempfile
 import uuid
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -102,3 +103,68 @@ def copy_to(tmp_path: Path, source: Path) -> Path:
     target = tmp_path / source.name
     shutil.copyfile(source, target)
     return target
+
+
+@dataclass(frozen=True)
+class S3Server:
+    """An S3-protocol server process on loopback (moto's standalone server)."""
+
+    endpoint_url: str
+    access_key_id: str = "to2cad-test"
+    secret_access_key: str = "to2cad-test-secret"
+
+    def client(self):  # type: ignore[no-untyped-def]
+        import boto3
+
+        return boto3.client("s3", endpoint_url=self.endpoint_url, region_name="us-east-1",
+                            aws_access_key_id=self.access_key_id,
+                            aws_secret_access_key=self.secret_access_key)
+
+    def new_bucket(self) -> str:
+        name = f"to2cad-{uuid.uuid4().hex[:12]}"
+        self.client().create_bucket(Bucket=name)
+        return name
+
+    def settings_env(self, bucket: str, prefix: str = "jobs") -> dict[str, str]:
+        """``service_env`` keywords that select this server as the job store."""
+        return {"storage_url": f"s3://{bucket}/{prefix}", "s3_endpoint_url": self.endpoint_url,
+                "s3_access_key_id": self.access_key_id,
+                "s3_secret_access_key": self.secret_access_key}
+
+
+@pytest.fixture(scope="session")
+def s3_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[S3Server]:
+    """A real S3-protocol server (``python -m moto.server``) for the session."""
+    import socket
+    import subprocess
+    import sys
+    import time
+
+    import httpx
+    import moto.server  # noqa: F401  (the dev extras: fail here, not in the child)
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = int(sock.getsockname()[1])
+    log_path = tmp_path_factory.mktemp("s3") / "moto.log"
+    with open(log_path, "wb") as log:
+        process = subprocess.Popen([sys.executable, "-m", "moto.server", "-H", "127.0.0.1",
+                                    "-p", str(port)], stdout=log, stderr=log,
+                                   stdin=subprocess.DEVNULL, start_new_session=True)
+    endpoint = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 60
+    while True:
+        try:
+            httpx.get(endpoint, timeout=2)
+            break
+        except httpx.HTTPError:
+            if process.poll() is not None or time.monotonic() > deadline:
+                process.kill()
+                raise RuntimeError(
+                    f"the S3 server did not start:\n{log_path.read_text()}") from None
+            time.sleep(0.2)
+    yield S3Server(endpoint)
+    process.terminate()
+    try:
+        process.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        process.kill()

@@ -1,4 +1,4 @@
-"""Liveness (``/healthz``) and readiness (``/readyz``: database and broker reachable)."""
+"""Liveness (``/healthz``) and readiness (``/readyz``: database, broker and storage usable)."""
 
 from __future__ import annotations
 
@@ -21,10 +21,12 @@ def healthz() -> dict[str, str]:
     return {"status": "ok"}
 
 
-@router.get("/readyz", responses={503: {"description": "database or broker unreachable"}})
+@router.get("/readyz",
+            responses={503: {"description": "database, broker or storage unreachable"}})
 async def readyz(runtime: RuntimeDep, celery: CeleryDep) -> JSONResponse:
     checks: dict[str, str] = {}
-    probes = (("database", runtime.ledger.ping), ("broker", lambda: check_broker(celery)))
+    probes = (("database", runtime.ledger.ping), ("broker", lambda: check_broker(celery)),
+              ("storage", runtime.storage.ping))
     for name, probe in probes:
         try:
             await run_in_threadpool(probe)

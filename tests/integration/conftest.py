@@ -140,11 +140,13 @@ class Stack:
         self.api = Service("api", args, self.env, self.tmp_path / "api.log").start()
         wait_ready(self.base_url, self.api, timeout_s)
 
-    def start_worker(self) -> Service:
+    def start_worker(self, env: dict[str, str] | None = None) -> Service:
+        """A worker process (``env``: its own environment instead of the stack's)."""
         n = len(self.workers)
         args = [*TO2CAD, "worker", "--concurrency", "1", "--loglevel", "INFO",
                 "--hostname", f"w{n}-{uuid.uuid4().hex[:6]}@%h"]
-        worker = Service(f"worker{n}", args, self.env, self.tmp_path / f"worker{n}.log").start()
+        worker = Service(f"worker{n}", args, env or self.env,
+                         self.tmp_path / f"worker{n}.log").start()
         self.workers.append(worker)
         return worker
 

@@ -171,7 +171,8 @@ def test_events_of_a_finished_job_end_immediately(client: TestClient) -> None:
 
 def test_health_docs_and_page(client: TestClient) -> None:
     assert client.get("/healthz").json() == {"status": "ok"}
-    assert client.get("/readyz").json() == {"status": "ready", "database": "ok", "broker": "ok"}
+    assert client.get("/readyz").json() == {"status": "ready", "database": "ok", "broker": "ok",
+                                            "storage": "ok"}
     assert client.get("/docs").status_code == 200
     assert "/v1/jobs" in client.get("/openapi.json").json()["paths"]
     assert "to2cad" in client.get("/").text
