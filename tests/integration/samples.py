@@ -29,6 +29,15 @@ def box_stl() -> bytes:
     return binary_stl(box_triangles())
 
 
+def tetrahedron_stl(edge_mm: float = 10.0) -> bytes:
+    """284 bytes: the tetrahedron (0, 0, 0), edge e_x, edge e_y, edge e_z (outward faces).
+
+    Issue 17 (F5): it held a worker for over 13 minutes in the analytical sheet's
+    boolean, after a rank-deficient spline fit of its medial sheet."""
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=float) * edge_mm
+    return binary_stl(v[np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])])
+
+
 def bad_inputs() -> dict[str, tuple[bytes, int, str]]:
     """name -> (file bytes, expected HTTP status, expected error code)."""
     box = box_stl()

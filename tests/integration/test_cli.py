@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from tests.integration.conftest import TIMINGS, TO2CAD, service_env
-from tests.integration.samples import bad_inputs, box_stl
+from tests.integration.samples import bad_inputs, box_stl, tetrahedron_stl
 
 pytestmark = pytest.mark.integration
 EXPECTED = {"model.step", "preview.glb", "mesh.msh", "mesh.inp", "mesh.bdf", "mesh.vtu",
@@ -62,3 +62,34 @@ def test_other_failure_exit_1(tmp_path: Path) -> None:
     proc = _run(tmp_path, str(model), "--out", str(blocker / "out"), "-q")
     assert proc.returncode == 1, proc.stderr[-2000:]
     assert "cannot write outputs" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_tetrahedron_ends_within_a_minute(tmp_path: Path) -> None:
+    # Issue 17 (F5): this 284-byte input hung `auto` at "reconstruct: analytical build
+    # sheet" for more than 13 minutes; now about 20 s of CPU (polygonal wins). The
+    # minute is CPU time (the process and its gmsh children): on 2 cores shared with
+    # other runs the wall time was twice that.
+    import resource
+    import time
+
+    model = tmp_path / "tet.stl"
+    model.write_bytes(tetrahedron_stl())
+    assert model.stat().st_size == 284
+    out = tmp_path / "out"
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    proc = _run(tmp_path, str(model), "--out", str(out), "-q")
+    wall_s = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu_s = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    assert proc.returncode in (0, 1), proc.stderr[-3000:]  # succeeded, or failed cleanly
+    assert cpu_s < 60.0 and wall_s < 240.0, f"the tetrahedron took {cpu_s:.0f} s CPU, " \
+        f"{wall_s:.0f} s wall"
+    if proc.returncode == 0:
+        report = json.loads((out / "report.json").read_text())
+        assert report["valid_solid"] is True
+        assert "analytical" in [a["strategy"] for a in report["attempts"]]
+    else:
+        assert "Traceback" not in proc.stderr
+    TIMINGS.append(f"CLI reconstruct of the 284-byte tetrahedron: {wall_s:.1f} s wall, "
+                   f"{cpu_s:.1f} s CPU, exit {proc.returncode}")

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 from scipy.interpolate import LSQBivariateSpline
+from scipy.spatial import cKDTree
 
 from pipeline.core.mesh import Mesh
 from pipeline.core.topology import boundary_loops
@@ -44,6 +45,17 @@ UP_FACING_COS = 0.3
 MIN_LOOP_AREA_FRACTION = 1e-3
 #: Sewing tolerance of the slab faces (mm).
 SLAB_SEWING_MM = 1e-3
+#: Ghost samples of a spline fit: a lattice of this many points per knot interval (each
+#: direction) over the fit's rectangle, kept where no medial point lies within
+#: ``GHOST_CLEARANCE_FRACTION`` of a knot interval, valued as the nearest medial point.
+#: A footprint that covers only part of its bounding rectangle (a triangle) left knot
+#: cells without data: the fit was rank deficient and its minimum-norm coefficients
+#: there reached 10^6 mm (the corner tetrahedron), a slab OCC's boolean never finished.
+GHOST_SAMPLES_PER_KNOT = 4
+GHOST_CLEARANCE_FRACTION = 0.25
+#: A fitted mid-surface or thickness leaving the medial points' range by more than this
+#: fraction of the outline size is refused before any kernel call.
+MAX_FIT_EXCURSION_FRACTION = 0.5
 
 
 @dataclass(frozen=True)
@@ -123,6 +135,8 @@ def thick_sheet(centers: np.ndarray, radii: np.ndarray, frame: Frame,
                        indexing="ij")
     w = w_fit.ev(u, v)
     r = np.maximum(r_fit.ev(u, v), 1e-3)
+    _refuse_excursion(w, uvw[:, 2], size, "mid-surface")
+    _refuse_excursion(r, radii, size, "thickness")
     wu, wv = w_fit.ev(u, v, dx=1), w_fit.ev(u, v, dy=1)
     normal = (frame.n - wu[..., None] * frame.e1 - wv[..., None] * frame.e2)
     normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
@@ -136,14 +150,48 @@ def thick_sheet(centers: np.ndarray, radii: np.ndarray, frame: Frame,
 
 def _lsq_spline(x: np.ndarray, y: np.ndarray, z: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                 size: float) -> LSQBivariateSpline:
+    """Least-squares bicubic spline z(x, y) over the rectangle [lo, hi] (mm), knots about
+    every ``KNOT_SPACING_FRACTION * size``; the parts of the rectangle without samples are
+    filled by ghost samples (:func:`_ghost_samples`), so the fit is not rank deficient."""
     spacing = KNOT_SPACING_FRACTION * size
     tx = np.linspace(lo[0], hi[0], max(2, int((hi[0] - lo[0]) / spacing) + 1))[1:-1]
     ty = np.linspace(lo[1], hi[1], max(2, int((hi[1] - lo[1]) / spacing) + 1))[1:-1]
+    # Ghosts weigh as much as a medial point: at a hundredth they left the empty cells
+    # nearly free, and the fit still swung to 40 mm over 5 mm of data.
+    gx, gy, gz = _ghost_samples(x, y, z, lo, hi, spacing)
     try:
-        return LSQBivariateSpline(x, y, z, tx, ty, bbox=[lo[0], hi[0], lo[1], hi[1]],
-                                  kx=3, ky=3)
+        return LSQBivariateSpline(np.r_[x, gx], np.r_[y, gy], np.r_[z, gz], tx, ty,
+                                  bbox=[lo[0], hi[0], lo[1], hi[1]], kx=3, ky=3)
     except ValueError as exc:
         raise ReconstructionFailed(f"The sheet's spline fit failed: {exc}") from exc
+
+
+def _ghost_samples(x: np.ndarray, y: np.ndarray, z: np.ndarray, lo: np.ndarray,
+                   hi: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Lattice points of [lo, hi] farther than ``GHOST_CLEARANCE_FRACTION * spacing`` from
+    every sample (x, y), each with the z of its nearest sample: the fit extends the
+    data by its nearest value where there is none."""
+    step = spacing / GHOST_SAMPLES_PER_KNOT
+    nu = max(2, int(np.ceil((hi[0] - lo[0]) / step)) + 1)
+    nv = max(2, int(np.ceil((hi[1] - lo[1]) / step)) + 1)
+    gu, gv = np.meshgrid(np.linspace(lo[0], hi[0], nu), np.linspace(lo[1], hi[1], nv),
+                         indexing="ij")
+    lattice = np.column_stack([gu.ravel(), gv.ravel()])
+    distance, nearest = cKDTree(np.column_stack([x, y])).query(lattice)
+    far = distance > GHOST_CLEARANCE_FRACTION * spacing
+    return lattice[far, 0], lattice[far, 1], z[nearest[far]]
+
+
+def _refuse_excursion(values: np.ndarray, data: np.ndarray, size: float, what: str) -> None:
+    """Raise ReconstructionFailed when a fitted field leaves the range of its data by more
+    than ``MAX_FIT_EXCURSION_FRACTION * size`` mm (a fit that went wild)."""
+    slack = MAX_FIT_EXCURSION_FRACTION * size
+    if not np.isfinite(values).all() or values.min() < data.min() - slack \
+            or values.max() > data.max() + slack:
+        raise ReconstructionFailed(
+            f"The sheet's {what} fit is unstable: it spans {values.min():.3g} to "
+            f"{values.max():.3g} mm where the medial points span {data.min():.3g} to "
+            f"{data.max():.3g} mm.")
 
 
 def _cut_to_outline(slab: Any, frame: Frame, outline: list[np.ndarray], depth: float) -> Any:

@@ -94,3 +94,27 @@ def test_strut_sweep_of_a_tapered_rod():
     judged, report = result.judged, result.as_dict()
     assert report["n_struts_built"] == 1 and report["n_sheets_built"] == 0
     assert judged.check.valid and judged.check.n_solids == 1
+
+
+def test_sheet_spline_over_a_triangular_footprint_is_full_rank_and_tame():
+    # Samples cover only the lower-left half of their bounding square (a triangle), as
+    # the corner tetrahedron's sheet did: before the ghost samples the fit was rank
+    # deficient and its coefficients in the empty half reached 10^6 mm.
+    import warnings
+
+    from pipeline.reconstruct.analytical.sheet import _lsq_spline
+
+    rng = np.random.default_rng(7)
+    xy = rng.uniform(0.0, 20.0, size=(4000, 2))
+    xy = xy[xy.sum(axis=1) <= 20.0]
+    z = 0.5 * np.sin(xy[:, 0] / 3.0) + rng.normal(0.0, 0.3, len(xy))
+    lo, hi = np.array([-0.6, -0.6]), np.array([20.6, 20.6])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # scipy warns of a rank-deficient system
+        fit = _lsq_spline(xy[:, 0], xy[:, 1], z, lo, hi, 20.0)
+    u, v = np.meshgrid(np.linspace(lo[0], hi[0], 30), np.linspace(lo[1], hi[1], 30))
+    values = fit.ev(u, v)
+    assert values.min() > z.min() - 2.0 and values.max() < z.max() + 2.0
+    inside = xy.sum(axis=1) <= 15.0
+    assert np.sqrt(np.mean((fit.ev(xy[inside, 0], xy[inside, 1]) - z[inside]) ** 2)) < 0.4
+
