@@ -10,6 +10,7 @@ from fastapi import FastAPI
 from app.errors import install_error_handlers
 from app.routers import artifacts, events, health, jobs, metrics, web
 from app.staging import UploadStaging
+from app.submission import ValidationSlots
 from jobs.keys import KeyStore
 from jobs.limits import IdempotencyStore, RateLimiter
 from jobs.logs import configure_logging
@@ -32,6 +33,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.limiter = RateLimiter(engine, requests=settings.rate_limit_requests,
                                         window_s=settings.rate_limit_window_s)
         app.state.idempotency = IdempotencyStore(engine, ttl_s=settings.idempotency_ttl_s)
+        app.state.validations = ValidationSlots(settings.max_concurrent_validations,
+                                                settings.validation_wait_s)
         app.state.staging = staging = UploadStaging(settings.upload_tmp_dir,
                                                     settings.upload_owners_dir).open()
         app.state.celery = make_celery(settings)

@@ -11,8 +11,10 @@ from __future__ import annotations
 import hashlib
 import logging
 import re
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +32,7 @@ from jobs.safejson import UnsafeJson, loads
 from jobs.settings import Settings
 from jobs.webhooks import InvalidCallback, check_callback_url
 from pipeline.errors import InvalidInput
-from pipeline.ingest.stl import read_stl
+from pipeline.ingest.stl_stream import check_stl_stream
 
 log = logging.getLogger(__name__)
 
@@ -49,7 +51,30 @@ STORED_NAME = {"model": "model.stl", "design_space": "design_space.stl",
                "non_design": "non_design.stl", "load_case": "load_case.json"}
 
 
-def validate_parts(parts: dict[str, Part], max_triangles: int) -> JobParams:
+class ValidationSlots:
+    """At most ``slots`` uploads validated at once in this process (0: no cap); a request
+    waits up to ``wait_s`` for a slot, then gets 429 ``too_many_validations``."""
+
+    def __init__(self, slots: int, wait_s: float) -> None:
+        self.slots, self.wait_s = slots, wait_s
+        self.semaphore = threading.BoundedSemaphore(max(slots, 1))
+
+    @contextmanager
+    def slot(self) -> Iterator[None]:
+        if self.slots == 0:
+            yield
+            return
+        if not self.semaphore.acquire(timeout=self.wait_s):
+            raise ApiError(429, "too_many_validations", f"{self.slots} uploads are being "
+                           "validated; retry shortly.", headers={"Retry-After": "2"})
+        try:
+            yield
+        finally:
+            self.semaphore.release()
+
+
+def validate_parts(parts: dict[str, Part], max_triangles: int,
+                   slots: ValidationSlots | None = None) -> JobParams:
     """Check every part; raise ApiError with the contract's status and code."""
     if "file" not in parts:
         raise ApiError(422, "missing_file", "The request has no 'file' part with the STL.")
@@ -57,18 +82,21 @@ def validate_parts(parts: dict[str, Part], max_triangles: int) -> JobParams:
         params = parse_params(parts["params"].read_text() if "params" in parts else None)
     except InvalidParams as exc:
         raise ApiError(422, "invalid_params", exc.message, exc.details) from exc
-    for name in MESH_PARTS:
-        if name in parts:
-            check_stl(parts[name].path, max_triangles, part=None if name == "file" else name)
-    if "load_case" in parts:
-        check_load_case(parts["load_case"])
+    with slots.slot() if slots is not None else nullcontext():
+        for name in MESH_PARTS:
+            if name in parts:
+                check_stl(parts[name].path, max_triangles, part=None if name == "file" else name)
+        if "load_case" in parts:
+            check_load_case(parts["load_case"])
     return params
 
 
-def check_stl(path: Path, max_triangles: int, *, part: str | None) -> None:
-    """Sniff and parse the STL at ``path`` with the pipeline's numpy-only reader."""
+def check_stl(path: Path, max_triangles: int, *, part: str | None) -> int:
+    """Validate the STL at ``path`` in bounded memory (chunked reads, no copy of the
+    file or of its triangles); returns its triangle count."""
     try:
-        read_stl(path.read_bytes(), max_triangles=max_triangles)
+        with open(path, "rb") as handle:
+            return check_stl_stream(handle, max_triangles=max_triangles)
     except InvalidInput as exc:
         raise from_invalid_input(exc, part=part) from exc
 

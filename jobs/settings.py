@@ -51,6 +51,10 @@ class Settings(BaseSettings):
                                  description="Tries per S3 request (backoff between).")
     max_upload_mb: float = Field(default=200, gt=0, le=4096)
     max_triangles: int = Field(default=5_000_000, ge=1, le=100_000_000)
+    max_concurrent_validations: int = Field(
+        default=2, ge=0, le=64, description="Uploads one API process validates at once; 0: no cap.")
+    validation_wait_s: float = Field(
+        default=5.0, ge=0, le=600, description="Wait for a validation slot before a 429.")
     task_soft_time_limit_s: float = Field(default=1800, gt=0)
     task_hard_time_limit_s: float = Field(default=1900, gt=0)
     broker_visibility_timeout_s: float = Field(default=2400, gt=0)

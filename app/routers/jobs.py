@@ -73,7 +73,8 @@ async def submit_job(
                          part_prefix=request.app.state.staging.part_prefix) as upload:
         parts = await upload.read(request.headers.get("content-type"),
                                   request.headers.get("content-length"), request.stream())
-        params = await run_in_threadpool(validate_parts, parts, settings.max_triangles)
+        params = await run_in_threadpool(validate_parts, parts, settings.max_triangles,
+                                         request.app.state.validations)
         callback = await run_in_threadpool(callback_for, settings, parts, caller.key)
         job, created = await run_in_threadpool(
             submit, runtime, celery, request.app.state.idempotency, parts, params,

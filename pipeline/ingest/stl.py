@@ -18,7 +18,7 @@ import numpy as np
 from pipeline.errors import InvalidInput
 from pipeline.tolerances import MAX_TRIANGLES_DEFAULT
 
-__all__ = ["read_stl", "sniff_stl", "BINARY_RECORD_DTYPE"]
+__all__ = ["read_stl", "sniff_stl", "sniff_head", "BINARY_RECORD_DTYPE", "SNIFF_BYTES"]
 
 _HEADER_BYTES = 80
 _PREFIX_BYTES = 84
@@ -28,6 +28,9 @@ BINARY_RECORD_DTYPE = np.dtype(
     [("normal", "<f4", (3,)), ("corners", "<f4", (3, 3)), ("attribute", "<u2")]
 )
 assert BINARY_RECORD_DTYPE.itemsize == _RECORD_BYTES
+#: records whose values sniffing judges, and the bytes of a file sniffing reads
+_PLAUSIBLE_RECORDS = 256
+SNIFF_BYTES = _PREFIX_BYTES + _PLAUSIBLE_RECORDS * _RECORD_BYTES
 
 # Signatures of common non-mesh files people rename to .stl.
 _FOREIGN_MAGIC = (
@@ -65,17 +68,22 @@ def sniff_stl(data: bytes | memoryview) -> str:
         ``triangle_count_mismatch`` when the bytes cannot be an STL of either kind.
     """
     view = memoryview(data).cast("B")
-    size = view.nbytes
+    return sniff_head(bytes(view[:SNIFF_BYTES]), view.nbytes)
+
+
+def sniff_head(head: bytes, size: int) -> str:
+    """:func:`sniff_stl` from the first :data:`SNIFF_BYTES` of a file of ``size`` bytes
+    (all that sniffing reads), so a caller can classify a file it streams."""
     if size == 0:
         raise InvalidInput("The file is empty.", code="empty_file")
-    head = bytes(view[:1024])
+    text_head = head[:1024]
     if size >= _PREFIX_BYTES:
-        count = int(np.frombuffer(view[_HEADER_BYTES:_PREFIX_BYTES], "<u4")[0])
+        count = int(np.frombuffer(head[_HEADER_BYTES:_PREFIX_BYTES], "<u4")[0])
         if size == _PREFIX_BYTES + _RECORD_BYTES * count:
             return "binary"
-    if head.lstrip()[:5].lower() == b"solid" and _looks_like_text(head):
+    if text_head.lstrip()[:5].lower() == b"solid" and _looks_like_text(text_head):
         return "ascii"
-    if any(head.startswith(magic) for magic in _FOREIGN_MAGIC) or _looks_like_text(head):
+    if any(text_head.startswith(magic) for magic in _FOREIGN_MAGIC) or _looks_like_text(text_head):
         raise InvalidInput(
             "The file is not an STL mesh (neither binary STL nor ASCII STL).",
             code="unsupported_format",
@@ -85,8 +93,8 @@ def sniff_stl(data: bytes | memoryview) -> str:
             f"The file has {size} bytes, too short for a binary STL header (84 bytes).",
             code="unsupported_format",
         )
-    count = int(np.frombuffer(view[_HEADER_BYTES:_PREFIX_BYTES], "<u4")[0])
-    if not _records_look_plausible(view):
+    count = int(np.frombuffer(head[_HEADER_BYTES:_PREFIX_BYTES], "<u4")[0])
+    if not _records_look_plausible(head, size):
         raise InvalidInput(
             "The file is not an STL mesh (its records are not triangle data).",
             code="unsupported_format",
@@ -148,23 +156,28 @@ def read_stl(
 
 
 def _sniff_with_limit(data: bytes | memoryview, max_triangles: int) -> str:
-    """Sniff, but answer ``too_many_triangles`` first for a plausible binary header."""
     view = memoryview(data).cast("B")
-    if view.nbytes >= _PREFIX_BYTES:
-        count = int(np.frombuffer(view[_HEADER_BYTES:_PREFIX_BYTES], "<u4")[0])
-        head = bytes(view[:1024])
-        is_text = head.lstrip()[:5].lower() == b"solid" and _looks_like_text(head)
-        foreign = any(head.startswith(m) for m in _FOREIGN_MAGIC)
-        consistent = view.nbytes == _PREFIX_BYTES + _RECORD_BYTES * count
+    return sniff_head_with_limit(bytes(view[:SNIFF_BYTES]), view.nbytes, max_triangles)
+
+
+def sniff_head_with_limit(head: bytes, size: int, max_triangles: int) -> str:
+    """Sniff, but answer ``too_many_triangles`` first for a plausible binary header."""
+    if size >= _PREFIX_BYTES:
+        count = int(np.frombuffer(head[_HEADER_BYTES:_PREFIX_BYTES], "<u4")[0])
+        text_head = head[:1024]
+        is_text = text_head.lstrip()[:5].lower() == b"solid" and _looks_like_text(text_head)
+        foreign = any(text_head.startswith(m) for m in _FOREIGN_MAGIC)
+        consistent = size == _PREFIX_BYTES + _RECORD_BYTES * count
         if (
             count > max_triangles
-            and (consistent or (not is_text and not foreign and _records_look_plausible(view)))
+            and (consistent or (not is_text and not foreign
+                                and _records_look_plausible(head, size)))
         ):
             raise InvalidInput(
                 f"The STL announces {count} triangles; the limit is {max_triangles}.",
                 code="too_many_triangles",
             )
-    return sniff_stl(view)
+    return sniff_head(head, size)
 
 
 def _looks_like_text(head: bytes) -> bool:
@@ -182,19 +195,19 @@ def _looks_like_text(head: bytes) -> bool:
     return controls == 0
 
 
-def _records_look_plausible(view: memoryview, n_check: int = 256) -> bool:
+def _records_look_plausible(head: bytes, size: int, n_check: int = _PLAUSIBLE_RECORDS) -> bool:
     """Heuristic: do the first complete 50-byte records hold finite, sane floats?
 
     Random bytes read as float32 give huge/denormal/NaN values in most records;
     a real (even truncated) STL gives finite coordinates of modest magnitude.
     With no complete record there is nothing to judge, so the answer is True.
     """
-    n_avail = (view.nbytes - _PREFIX_BYTES) // _RECORD_BYTES
+    n_avail = (size - _PREFIX_BYTES) // _RECORD_BYTES
     n = min(n_avail, n_check)
     if n <= 0:
         return True
     end = _PREFIX_BYTES + n * _RECORD_BYTES
-    rec = np.frombuffer(view[_PREFIX_BYTES:end], BINARY_RECORD_DTYPE)
+    rec = np.frombuffer(head[_PREFIX_BYTES:end], BINARY_RECORD_DTYPE)
     with np.errstate(all="ignore"):
         values = np.concatenate([rec["normal"].reshape(n, 3), rec["corners"].reshape(n, 9)], axis=1)
         finite = np.isfinite(values).all(axis=1)

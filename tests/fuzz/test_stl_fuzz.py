@@ -10,6 +10,7 @@ float64 array of finite corners.
 
 from __future__ import annotations
 
+import io
 import struct
 import tracemalloc
 
@@ -20,6 +21,7 @@ from hypothesis import strategies as st
 
 from pipeline.errors import InvalidInput
 from pipeline.ingest.stl import read_stl
+from pipeline.ingest.stl_stream import check_stl_stream
 from tests.integration.samples import binary_stl, box_triangles
 
 CODES = {"empty_file", "unsupported_format", "malformed_ascii_stl", "truncated_stl",
@@ -99,3 +101,22 @@ def test_billions_of_triangles_refused_before_allocation(count: int) -> None:
         tracemalloc.stop()
     assert info.value.code in {"too_many_triangles", "truncated_stl"}
     assert peak < 1 << 20  # nothing proportional to the announced count (50 * 4e9 bytes)
+
+
+@settings(max_examples=N_EXAMPLES // 4, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(data=inputs, chunk=st.sampled_from([50, 150, 4096]))
+def test_streaming_check_gives_the_verdict_of_read_stl(data: bytes, chunk: int) -> None:
+    """check_stl_stream (the API's constant-memory check) accepts what read_stl accepts
+    and refuses the rest with the same code, with tiny chunks and a window of 512
+    characters (four facets of the box), so every chunk and window border is crossed."""
+    try:
+        expected: str | int = len(read_stl(data, max_triangles=MAX_TRIANGLES))
+    except InvalidInput as exc:
+        expected = exc.code
+    try:
+        got: str | int = check_stl_stream(io.BytesIO(data), max_triangles=MAX_TRIANGLES,
+                                          chunk_bytes=chunk, window_chars=512)
+    except InvalidInput as exc:
+        got = exc.code
+    assert got == expected

@@ -94,3 +94,23 @@ def test_nul_in_any_text_bound_for_the_ledger_is_a_422(client: TestClient) -> No
     for path in ("/v1/jobs?parent_id=%00", "/v1/jobs?parent_id=ab%00cd"):
         r = client.get(path)
         assert r.status_code == 422 and r.json()["error"]["code"] == "nul_in_text", r.text
+
+
+def test_concurrent_validations_are_capped_with_a_429(tmp_path: Path) -> None:
+    """Issue 17 F7: with one validation slot, taken, the next upload waits
+    ``validation_wait_s`` (0 here) and is refused 429 with a code and Retry-After."""
+    from app.main import create_app
+
+    s = Settings(data_dir=tmp_path / "data", log_level="WARNING",
+                 max_concurrent_validations=1, validation_wait_s=0)
+    with TestClient(create_app(s)) as c:
+        slots = c.app.state.validations  # type: ignore[attr-defined]
+        with slots.slot():  # a validation in progress
+            r = c.post("/v1/jobs", files={"file": ("box.stl", box_stl())})
+            assert r.status_code == 429, r.text
+            assert r.json()["error"]["code"] == "too_many_validations"
+            assert int(r.headers["retry-after"]) >= 1
+            assert c.get("/v1/jobs").json()["total"] == 0
+            assert not list(s.upload_tmp_dir.glob("*.part"))
+        r = c.post("/v1/jobs", files={"file": ("box.stl", box_stl())})
+        assert r.status_code == 202, r.text
