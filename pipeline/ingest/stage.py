@@ -19,6 +19,7 @@ from pipeline.core.meshops import compact, weld
 from pipeline.core.topology import Body, Shells, edge_stats, mesh_shells
 from pipeline.errors import InvalidInput
 from pipeline.ingest.stl import read_stl
+from pipeline.ingest.voxels import VoxelRebuild, rebuild_voxel_soup
 from pipeline.params import UNIT_TO_MM, ReconstructParams, Units
 from pipeline.progress import reraise_if_host
 from pipeline.tolerances import (
@@ -72,6 +73,12 @@ def ingest(
         triangles *= scale  # our own fresh array: scaled in place, not copied
     n_file = int(len(triangles))
     welded = weld(triangles)
+    voxels = None
+    if not edge_stats(welded.faces).is_closed_oriented:
+        # a voxel-face soup (pytopo3d, ToOptix) is rebuilt from its cells, exactly
+        voxels = rebuild_voxel_soup(triangles)
+        if voxels is not None:
+            welded = voxels.mesh
     del triangles  # the largest array of the stage (72 bytes a triangle)
     cleaned, n_degenerate, n_duplicate = drop_bad_faces(welded)
     del welded
@@ -89,7 +96,7 @@ def ingest(
     kept = [b for b in bodies if b.volume_mm3 >= threshold]
     dropped = [b for b in bodies if b.volume_mm3 < threshold]
     mesh, kept_shells = _subset(cleaned, shells, threshold)
-    warnings = []
+    warnings = [] if voxels is None else [_voxel_warning(voxels)]
     if any(b.intersects_other for b in kept):
         warnings.append("some shells of the mesh cross each other (self-intersecting input); "
                         "they are kept as separate overlapping bodies")
@@ -120,6 +127,7 @@ def ingest(
         "edges": {"n_boundary": edges.n_boundary, "n_nonmanifold": edges.n_nonmanifold,
                   "n_misoriented": edges.n_misoriented, "watertight": edges.is_closed},
         "bbox_mm": mesh.bbox.tolist(),
+        "voxel_rebuild": voxels.as_dict() if voxels is not None else None,
         "warnings": warnings,
     }
     kept_bodies = tuple(kept_shells.bodies())
@@ -199,6 +207,21 @@ def _subset(mesh: Mesh, shells: Shells, threshold_mm3: float) -> tuple[Mesh, She
     for k in kept:
         in_kept[shells.faces[k]] = True
     return compact(mesh.vertices, mesh.faces, keep=in_kept), shells.subset(kept)
+
+
+def _voxel_warning(voxels: VoxelRebuild) -> str:
+    cell = " x ".join(f"{c:.4g}" for c in voxels.cell_mm)
+    text = (f"the input is a soup of voxel faces ({cell} mm cells, not a closed oriented "
+            f"surface): rebuilt as the boundary of its {voxels.n_cells} cells, orientation "
+            "taken from the cells")
+    if voxels.n_internal_faces:
+        text += f", {voxels.n_internal_faces} faces between two solid cells dropped"
+    if voxels.n_edge_contacts:
+        share = 100.0 * voxels.filler_volume_mm3 / max(voxels.volume_mm3, 1e-30)
+        text += (f"; {voxels.n_edge_contacts} cell edges where cells touched only along the "
+                 f"edge welded with quarter-cell fillers (+{voxels.filler_volume_mm3:.4g} "
+                 f"mm^3, {share:.2f} % of the volume)")
+    return text
 
 
 def _extension(filename: str) -> str:

@@ -49,9 +49,11 @@ _FOREIGN_MAGIC = (
 
 _NUM = r"[-+]?(?:(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|nan|inf(?:inity)?)"
 _VERTEX = rf"vertex\s+({_NUM})\s+({_NUM})\s+({_NUM})\s+"
+#: one facet; ``facet normal …`` / ``endfacet`` are optional (ToOptix and
+#: pytopo3d's voxel export write bare ``outer loop … endloop`` blocks)
 _FACET_RE = re.compile(
-    rf"facet\s+normal\s+{_NUM}\s+{_NUM}\s+{_NUM}\s+outer\s+loop\s+"
-    rf"{_VERTEX}{_VERTEX}{_VERTEX}endloop\s+endfacet\b\s*",
+    rf"(?:facet\s+normal\s+{_NUM}\s+{_NUM}\s+{_NUM}\s+)?outer\s+loop\s+"
+    rf"{_VERTEX}{_VERTEX}{_VERTEX}endloop\b\s*(?:endfacet\b\s*)?",
     re.IGNORECASE,
 )
 _SOLID_RE = re.compile(r"solid\b[^\n]*\n?\s*", re.IGNORECASE)
@@ -168,11 +170,12 @@ def sniff_head_with_limit(head: bytes, size: int, max_triangles: int) -> str:
         is_text = text_head.lstrip()[:5].lower() == b"solid" and _looks_like_text(text_head)
         foreign = any(text_head.startswith(m) for m in _FOREIGN_MAGIC)
         consistent = size == _PREFIX_BYTES + _RECORD_BYTES * count
-        if (
-            count > max_triangles
-            and (consistent or (not is_text and not foreign
-                                and _records_look_plausible(head, size)))
-        ):
+        # with no complete record there is nothing to judge the header by: 84 random
+        # bytes are a truncated (or foreign) file, not a billion-triangle STL
+        has_record = size >= _PREFIX_BYTES + _RECORD_BYTES
+        plausible = (has_record and not is_text and not foreign
+                     and _records_look_plausible(head, size))
+        if count > max_triangles and (consistent or plausible):
             raise InvalidInput(
                 f"The STL announces {count} triangles; the limit is {max_triangles}.",
                 code="too_many_triangles",
@@ -227,7 +230,7 @@ def _read_binary(data: bytes | memoryview) -> np.ndarray:
 def _read_ascii(data: bytes | memoryview, max_triangles: int) -> np.ndarray:
     """Parse ASCII STL (one or several ``solid`` blocks) into (m, 3, 3) float64."""
     raw = bytes(data)
-    n_facets = raw.lower().count(b"endfacet")
+    n_facets = raw.lower().count(b"endloop")  # every facet has one, endfacet is optional
     if n_facets > max_triangles:
         raise InvalidInput(
             f"The STL has {n_facets} facets; the limit is {max_triangles}.",

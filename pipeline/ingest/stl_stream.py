@@ -10,7 +10,7 @@ code (tests/fuzz compares the two), with one addition: an ASCII facet (or a
 run of whitespace, or a ``solid`` name line) longer than ``window_chars`` is
 ``malformed_ascii_stl``, where ``read_stl`` would read on.
 
-ASCII is read twice: first to count ``endfacet`` (the limit comes first, as in
+ASCII is read twice: first to count ``endloop`` (the limit comes first, as in
 ``read_stl``) and to check that the bytes are UTF-8 (a decoding error anywhere
 comes before any grammar error), then to parse, facet by facet, with the same
 regular expressions, in a window that slides over the text.
@@ -102,8 +102,8 @@ def _count_and_decode(handle: BinaryIO, max_triangles: int, chunk_bytes: int) ->
     offset, bad_at = 0, None
     for chunk in _chunks(handle, 0, chunk_bytes):
         lowered = tail + chunk.lower()
-        n_facets += lowered.count(b"endfacet")
-        tail = lowered[-7:]  # a word cut by the chunk border is counted once, next time
+        n_facets += lowered.count(b"endloop")  # every facet has one; endfacet is optional
+        tail = lowered[-6:]  # a word cut by the chunk border is counted once, next time
         if n_facets > max_triangles:
             raise InvalidInput(f"The STL has more than {max_triangles} facets; the limit is "
                                f"{max_triangles}.", code="too_many_triangles")

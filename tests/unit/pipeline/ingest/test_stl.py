@@ -117,7 +117,8 @@ def test_count_lies():
 
 def test_too_many_triangles_before_allocation():
     header_only = binary_stl(TETRA[:0], count=4_000_000_000)
-    assert code_of(header_only) == "too_many_triangles"
+    assert code_of(header_only) == "truncated_stl"  # no record to judge the header by
+    assert code_of(binary_stl(TETRA, count=4_000_000_000)) == "too_many_triangles"
     assert code_of(binary_stl(TETRA), max_triangles=3) == "too_many_triangles"
     assert code_of(ascii_stl(TETRA), max_triangles=3) == "too_many_triangles"
 
