@@ -8,7 +8,7 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 
 from app.errors import install_error_handlers
-from app.routers import artifacts, events, health, jobs, metrics, web
+from app.routers import artifacts, docs, events, health, jobs, metrics, web
 from app.staging import UploadStaging
 from app.submission import ValidationSlots
 from jobs.keys import KeyStore
@@ -45,8 +45,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.runtime.ledger.engine.dispose()
 
     app = FastAPI(title="to2cad", version="0.1.0", lifespan=lifespan,
-                  summary="Topology-optimisation STL to STEP, GLB and FEA meshes.")
+                  summary="Topology-optimisation STL to STEP, GLB and FEA meshes.",
+                  docs_url=None, redoc_url=None)  # app.routers.docs serves both offline
     install_error_handlers(app)
-    for module in (jobs, artifacts, events, health, metrics, web):
+    for module in (jobs, artifacts, events, health, metrics, web, docs):
         app.include_router(module.router)
     return app
