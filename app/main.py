@@ -8,6 +8,7 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 
 from app.errors import install_error_handlers
+from app.openapi import install_openapi
 from app.routers import artifacts, docs, events, health, jobs, metrics, web
 from app.staging import UploadStaging
 from app.submission import ValidationSlots
@@ -48,6 +49,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   summary="Topology-optimisation STL to STEP, GLB and FEA meshes.",
                   docs_url=None, redoc_url=None)  # app.routers.docs serves both offline
     install_error_handlers(app)
+    install_openapi(app)
     for module in (jobs, artifacts, events, health, metrics, web, docs):
         app.include_router(module.router)
     return app

@@ -10,74 +10,82 @@ from datetime import datetime
 from typing import Any
 from urllib.parse import quote
 
-from pydantic import BaseModel
+from pydantic import BaseModel, Field
 
 from jobs.ledger import JobView
 
 
+def _d(text: str, default: Any = ...) -> Any:
+    """A field with a description (the OpenAPI document shows it)."""
+    return Field(default, description=text)
+
+
 class Progress(BaseModel):
-    stage: str | None
-    step: str | None = None
-    fraction: float
+    stage: str | None = _d("current stage (ingest, prepare, medial, decompose, reconstruct, "
+                           "export, verify, done); null while queued")
+    step: str | None = _d("sub-step of the stage, e.g. 'gmsh 3D'", None)
+    fraction: float = _d("0 to 1 over the whole job")
 
 
 class ErrorInfo(BaseModel):
-    code: str
-    message: str
+    code: str = _d("stable code of the failure (docs/architecture.md lists them)")
+    message: str = _d("what went wrong, for people")
 
 
 class ArtifactOut(BaseModel):
-    name: str
-    size: int
-    media_type: str
-    sha256: str
-    url: str
+    name: str = _d("file name, e.g. model.step, preview.glb, mesh.msh, report.json")
+    size: int = _d("bytes")
+    media_type: str = _d("e.g. model/step, model/gltf-binary")
+    sha256: str = _d("hex SHA-256 of the content (also the X-Content-SHA256 header)")
+    url: str = _d("download URL")
 
 
 class StageOut(BaseModel):
-    name: str
-    started_at: datetime
-    finished_at: datetime | None
-    seconds: float | None
+    name: str = _d("pipeline stage")
+    started_at: datetime = _d("UTC")
+    finished_at: datetime | None = _d("UTC; null while it runs")
+    seconds: float | None = _d("wall time of the stage; null while it runs")
 
 
 class DeliveryOut(BaseModel):
-    attempt: int
-    at: datetime
-    status_code: int | None
-    error: str | None
-    seconds: float | None
+    attempt: int = _d("1 for the first try")
+    at: datetime = _d("UTC")
+    status_code: int | None = _d("the receiver's HTTP status; null if none came")
+    error: str | None = _d("why the attempt failed; null if it succeeded")
+    seconds: float | None = _d("duration of the attempt")
 
 
 class WebhookOut(BaseModel):
     """Deliveries of the job's terminal state to its ``callback_url``."""
 
-    url: str
-    #: pending (not yet delivered, retries left), delivered, or failed (every attempt failed)
-    state: str
-    deliveries: list[DeliveryOut]
+    url: str = _d("the callback_url")
+    state: str = _d("pending (not yet delivered, retries left), delivered, or failed "
+                    "(every attempt failed)")
+    deliveries: list[DeliveryOut] = _d("every attempt, oldest first")
 
 
 class JobOut(BaseModel):
-    id: str
-    status: str
-    progress: Progress
-    error: ErrorInfo | None
-    artifacts: list[ArtifactOut]
-    params: dict[str, Any]
-    created_at: datetime
-    started_at: datetime | None
-    finished_at: datetime | None
-    stages: list[StageOut]
-    attempts: int
-    worker: str | None
-    url: str
-    tenant: str | None = None
-    webhook: WebhookOut | None = None
-    #: the job a variant was made from (``POST /v1/jobs/{id}/variants``); null otherwise
-    parent_id: str | None = None
-    #: the uploaded model's file name (sanitised), e.g. ``bracket.stl``
-    input_filename: str | None = None
+    id: str = _d("32 hex characters")
+    status: str = _d("queued, running, succeeded, failed or cancelled")
+    progress: Progress = _d("where the job is")
+    error: ErrorInfo | None = _d("why it failed or was cancelled; null otherwise")
+    artifacts: list[ArtifactOut] = _d("the outputs, all or none (listed once every file "
+                                      "is stored)")
+    params: dict[str, Any] = _d("the job's JobParams, defaults filled in")
+    created_at: datetime = _d("UTC")
+    started_at: datetime | None = _d("UTC, when the current attempt started")
+    finished_at: datetime | None = _d("UTC, when it became terminal")
+    stages: list[StageOut] = _d("stage timings in order")
+    attempts: int = _d("attempts so far (more than 1 after a worker was lost or a "
+                       "transient error)")
+    worker: str | None = _d("host:pid of the worker of the last attempt")
+    url: str = _d("this job's URL")
+    tenant: str | None = _d("the API key's tenant; null without keys", None)
+    webhook: WebhookOut | None = _d("the callback and its deliveries; null without one", None)
+    parent_id: str | None = _d("the job a variant was made from (POST "
+                               "/v1/jobs/{id}/variants); null otherwise", None)
+    input_filename: str | None = _d("the uploaded model's file name (sanitised), e.g. "
+                                    "bracket.stl", None)
 
 
 def _progress(job: JobView) -> Progress:

@@ -39,16 +39,33 @@ class JobParams(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    strategy: StrategyName = StrategyName.AUTO
-    units: UnitName = UnitName.MM
-    thickness_scale: float = Field(default=1.0, ge=0.1, le=10.0, allow_inf_nan=False)
-    target_faces: int = Field(default=3000, ge=4, le=2_000_000, strict=True)
-    min_island_volume_fraction: float = Field(default=0.005, ge=0.0, lt=1.0, allow_inf_nan=False)
-    fea_order: int = Field(default=1, ge=1, le=2, strict=True)
+    strategy: StrategyName = Field(
+        default=StrategyName.AUTO,
+        description="auto: analytical, then polygonal, then faceted, the first whose result "
+                    "passes every quality gate; or one strategy alone")
+    units: UnitName = Field(default=UnitName.MM, description="units of the uploaded meshes "
+                                                             "(results are in mm)")
+    thickness_scale: float = Field(
+        default=1.0, ge=0.1, le=10.0, allow_inf_nan=False,
+        description="scales every medial radius (wall thickness) before reconstruction, "
+                    "e.g. 1.25 for walls +25 %")
+    target_faces: int = Field(
+        default=3000, ge=4, le=2_000_000, strict=True,
+        description="triangles the input is decimated to before the medial axis")
+    min_island_volume_fraction: float = Field(
+        default=0.005, ge=0.0, lt=1.0, allow_inf_nan=False,
+        description="bodies below this share of the total volume are dropped (reported)")
+    fea_order: int = Field(default=1, ge=1, le=2, strict=True,
+                           description="element order of the FEA mesh (1: linear, 2: "
+                                       "quadratic tetrahedra)")
     fea_element_size_mm: float | None = Field(
-        default=None, gt=0.0, le=10_000.0, allow_inf_nan=False
-    )
-    mat_method: MatMethodName = MatMethodName.SHRINKING_BALL
+        default=None, gt=0.0, le=10_000.0, allow_inf_nan=False,
+        description="target tetrahedron size; null: from the thinnest wall (two elements "
+                    "through it), within the tetrahedron budget")
+    mat_method: MatMethodName = Field(
+        default=MatMethodName.SHRINKING_BALL,
+        description="how medial balls are found: shrinking balls or the Voronoi diagram's "
+                    "inner poles")
 
     def pipeline_kwargs(self) -> dict[str, Any]:
         """Keyword arguments for ``pipeline.params.ReconstructParams``."""
