@@ -19,9 +19,10 @@ import tempfile
 import time
 import uuid
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import httpx
+if TYPE_CHECKING:  # imported where used: every `to2cad` command builds this parser
+    import httpx
 
 EXIT_OK, EXIT_FAILURE, EXIT_INVALID_INPUT = 0, 1, 2
 TERMINAL = {"succeeded", "failed", "cancelled"}
@@ -37,12 +38,16 @@ class Client:
     """Requests with retries and exponential backoff (honouring ``Retry-After``)."""
 
     def __init__(self, server: str, key: str | None, *, retries: int, backoff_s: float) -> None:
+        import httpx
+
         headers = {"Authorization": f"Bearer {key}"} if key else {}
         self.http = httpx.Client(base_url=server.rstrip("/"), headers=headers,
                                  timeout=httpx.Timeout(60, connect=10))
         self.retries, self.backoff_s = retries, backoff_s
 
     def request(self, method: str, url: str, **kwargs: Any) -> httpx.Response:
+        import httpx
+
         for attempt in range(self.retries + 1):
             delay = min(self.backoff_s * 2 ** attempt, 30.0)
             try:
@@ -70,6 +75,8 @@ def _error_of(response: httpx.Response) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    import httpx
+
     try:
         params = json.loads(args.params) if args.params else None
     except json.JSONDecodeError as exc:
@@ -139,6 +146,8 @@ def _wait(client: Client, job_id: str, *, timeout_s: float) -> dict[str, Any]:
 
 def _download(client: Client, job: dict[str, Any], out_dir: Path) -> list[Path]:
     """Every artifact into ``out_dir`` (temp file + rename), SHA-256 checked."""
+    import httpx
+
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     for artifact in job["artifacts"]:
@@ -157,17 +166,24 @@ def _download(client: Client, job: dict[str, Any], out_dir: Path) -> list[Path]:
 
 
 def add_parser(sub: Any) -> None:
-    cmd = sub.add_parser("submit", help="send an STL to a to2cad server (retries, waits, "
-                                        "downloads)")
+    from cli.options import HelpFormatter
+
+    text = "send an STL to a to2cad server (retries, waits, downloads)"
+    cmd = sub.add_parser("submit", help=text, description=text, formatter_class=HelpFormatter)
     cmd.add_argument("file", type=Path, help="the STL")
     cmd.add_argument("--server", required=True, help="e.g. http://to2cad.example:8000")
-    cmd.add_argument("--key", default=None, help="API key (sent as Authorization: Bearer)")
-    cmd.add_argument("--params", default=None, help='JSON object, e.g. \'{"units": "m"}\'')
-    cmd.add_argument("--callback-url", default=None, help="webhook for the finished job")
+    cmd.add_argument("--key", default=None,
+                     help="API key, sent as Authorization: Bearer (default: none)")
+    cmd.add_argument("--params", default=None,
+                     help="job parameters as a JSON object, e.g. '{\"units\": \"m\"}' "
+                          "(default: the server's defaults)")
+    cmd.add_argument("--callback-url", default=None,
+                     help="webhook for the finished job (default: the key's, if any)")
     cmd.add_argument("--wait", action="store_true", help="wait until the job has finished")
-    cmd.add_argument("--out", type=Path, default=None, help="download artifacts here "
-                                                             "(implies --wait)")
+    cmd.add_argument("--out", type=Path, default=None,
+                     help="download artifacts here (implies --wait; default: no download)")
     cmd.add_argument("--idempotency-key", default=None, help="default: a fresh UUID")
-    cmd.add_argument("--retries", type=int, default=6)
+    cmd.add_argument("--retries", type=int, default=6,
+                     help="retries of a request after a network error, a 5xx or a 429")
     cmd.add_argument("--backoff", type=float, default=1.0, help="first retry delay (s)")
     cmd.add_argument("--timeout", type=float, default=3600.0, help="longest wait (s)")

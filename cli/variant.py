@@ -22,10 +22,16 @@ PARAMS = "params.json"
 LOAD_CASE = "load_case.json"
 #: parameters the stored analysis was computed with (a variant cannot change them)
 ANALYSIS_FIELDS = ("units", "min_island_volume_fraction", "target_faces", "mat_method")
+#: parameters a variant can change (``to2cad variant``'s options)
+VARIANT_FIELDS = ("thickness_scale", "strategy", "fea_order", "fea_element_size_mm")
 
 
 class StateError(Exception):
     """The directory holds no usable analysis, or the request does not fit it."""
+
+
+class NoChange(StateError):
+    """The variant asks for the parameters the stored run already has."""
 
 
 def state_files(inputs: Any, params: dict[str, Any], state: bytes | None) -> dict[str, bytes]:
@@ -72,6 +78,12 @@ class StoredRun:
                              f"analysis in {self.folder} was computed with "
                              f"{', '.join(f'{k}={stored[k]}' for k in fixed)}); "
                              "run `to2cad reconstruct` without --reuse instead")
+        if merged == stored:
+            flags = [f"--{name.replace('_', '-')}" for name in VARIANT_FIELDS]
+            raise NoChange(f"nothing to change: the run stored in {self.folder} already has "
+                           f"{_listed(stored, VARIANT_FIELDS)}, so its outputs there are "
+                           f"this variant's result; give {', '.join(flags[:-1])} or "
+                           f"{flags[-1]} another value")
         return merged
 
     def check_model(self, model: bytes) -> None:
@@ -94,3 +106,7 @@ class StoredRun:
         if self.load_case is not None:
             files[LOAD_CASE] = self.load_case
         return files
+
+
+def _listed(params: dict[str, Any], names: tuple[str, ...]) -> str:
+    return ", ".join(f"{name}={params[name]}" for name in names)

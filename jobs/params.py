@@ -49,8 +49,10 @@ class JobParams(BaseModel):
         default=1.0, ge=0.1, le=10.0, allow_inf_nan=False,
         description="scales every medial radius (wall thickness) before reconstruction, "
                     "e.g. 1.25 for walls +25 %")
+    # below ~100 triangles a decimated TO result is no longer the part (the pipeline
+    # itself takes 4 and up); the CLI's --target-faces takes this range too
     target_faces: int = Field(
-        default=3000, ge=4, le=2_000_000, strict=True,
+        default=3000, ge=100, le=2_000_000, strict=True,
         description="triangles the input is decimated to before the medial axis")
     min_island_volume_fraction: float = Field(
         default=0.005, ge=0.0, lt=1.0, allow_inf_nan=False,

@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections import Counter
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from types import MappingProxyType
@@ -105,12 +106,15 @@ def run_pipeline(
     params: ReconstructParams,
     *,
     on_progress: Callable[[str, float], None] | None = None,
+    on_warning: Callable[[str], None] | None = None,
 ) -> PipelineOutput:
     """Run ingest → prepare → medial → decompose → reconstruct → export → verify.
 
     ``on_progress(stage, overall_fraction)`` is called at each stage start and
-    at sub-steps (``stage`` is then ``"<stage>: <sub-step>"``); whatever it
-    raises propagates unchanged and aborts the run.
+    at sub-steps (``stage`` is then ``"<stage>: <sub-step>"``); ``on_warning(text)``
+    once for each sentence of report.json's ``warnings``, at the end of the stage that
+    recorded it (the CLI prints them as they come). Whatever either raises propagates
+    unchanged and aborts the run.
 
     Raises
     ------
@@ -120,7 +124,7 @@ def run_pipeline(
         No strategy passed the gates, or writing an output failed.
     """
     load_case = _load_case(inputs)
-    tracker = _Tracker(guard(on_progress))
+    tracker = _Tracker(guard(on_progress), on_warning=on_warning)
     try:
         analysis = _analyse(inputs, params, tracker)
         built = _build(analysis, params, load_case, tracker)
@@ -136,6 +140,8 @@ def run_variant(
     inputs: JobInputs,
     params: ReconstructParams,
     on_progress: Callable[[str, float], None] | None = None,
+    *,
+    on_warning: Callable[[str], None] | None = None,
 ) -> PipelineOutput:
     """Re-run reconstruct → export → verify from a stored ``analysis`` with new ``params``.
 
@@ -148,11 +154,13 @@ def run_variant(
     ``stiffness.proposal.reused``). The proposal keeps the parent's load regions and the
     input's tet size; a thickness variant's reconstruction is sized by its own walls and
     solved under the widened regions.
+    ``on_warning`` as in :func:`run_pipeline` (the analysis's own warnings first).
     Raises as :func:`run_pipeline` does.
     """
     load_case = _load_case(inputs)
-    tracker = _Tracker(guard(on_progress), stages=VARIANT_STAGES)
+    tracker = _Tracker(guard(on_progress), stages=VARIANT_STAGES, on_warning=on_warning)
     try:
+        tracker.warn(_analysis_warnings(analysis))
         output = _build(analysis, params, load_case, tracker).output
     except ProgressAbort as abort:
         raise abort.original from None
@@ -175,17 +183,27 @@ def _analyse(inputs: JobInputs, params: ReconstructParams, tracker: _Tracker) ->
         ingested = ingest(inputs.model, inputs.model_filename, params)
         design_space = _optional_mesh(inputs.design_space, "design_space", params)
         non_design = _optional_mesh(inputs.non_design, "non_design", params)
+    tracker.warn(ingested.report.get("warnings", ()))
     with tracker.stage("prepare", ReconstructionFailed):
         prepared = prepare(ingested.mesh, params.target_faces, on_step=tracker.sub("prepare"))
+    tracker.warn(prepared.report.get("warnings", ()))
     with tracker.stage("medial", ReconstructionFailed):
         medial = run_medial(prepared.reference, params.mat_method,
                             on_step=tracker.sub("medial"))
+    tracker.warn(medial.report.get("warnings", ()))
     with tracker.stage("decompose", ReconstructionFailed):
         parts = run_decompose(prepared.reference, medial.axis, design_space=design_space,
                               non_design=non_design, fit_surface=prepared.fit_surface,
                               on_step=tracker.sub("decompose"))
     return Analysis(ingested, prepared, medial, parts.ideal, parts.decomposition,
                     dict(tracker.stages))
+
+
+def _analysis_warnings(analysis: Analysis) -> list[str]:
+    """The warnings of the stages a stored analysis ran (ingest, prepare, medial)."""
+    return [*analysis.ingested.report.get("warnings", ()),
+            *analysis.prepared.report.get("warnings", ()),
+            *analysis.medial.report.get("warnings", ())]
 
 
 def _decomposition_report(analysis: Analysis) -> dict[str, Any]:
@@ -294,6 +312,7 @@ def _build(analysis: Analysis, params: ReconstructParams, load_case: LoadCase | 
             ideal=shape.ideal, decomposition=shape.decomposition,
             quad_layout=shape.quad_layout),
             on_step=tracker.sub("reconstruct"))
+    tracker.warn([*recon.report.get("warnings", ()), *shape.warnings])
     # the proposal is the input: its load regions, tet size and FE result stay the parent's
     proposal_case = load_case
     if load_case is not None and shape.report is not None:
@@ -316,6 +335,7 @@ def _build(analysis: Analysis, params: ReconstructParams, load_case: LoadCase | 
                           fea_element_size_mm=sizing["sizing"]["element_size_mm"],
                           skeleton=shape.axis, fallback_surface=prepared.mesh,
                           load_case=load_case, on_step=tracker.sub("export"))
+    tracker.warn(exported.report.get("fea", {}).get("warnings", ()))
     with tracker.stage("verify", ExportFailed):
         # The verify stage's own time is measured up to here; report.json carries it.
         tracker.stages["verify"] = {"seconds": 0.0}
@@ -337,6 +357,7 @@ def _build(analysis: Analysis, params: ReconstructParams, load_case: LoadCase | 
                               else "thickness_scaled_input")
         report["stages"]["verify"]["seconds"] = time.perf_counter() - t0
         report["stages"]["verify"]["steps"] = tracker.steps_until_now()
+        tracker.warn(report["warnings"])  # the verify stage's, and any a stage above missed
         page = render_report_html(report, input_mesh=ingested.mesh, reconstruction=recon.surface,
                                   energy_skin=extras.energy_skin,
                                   skeleton=(shape.axis.centers, shape.axis.radii))
@@ -383,8 +404,11 @@ class _Tracker:
     """Stage timing, overall-fraction progress and error conversion."""
 
     def __init__(self, progress: Callable[[str, float], None], *,
-                 stages: tuple[str, ...] = STAGES) -> None:
+                 stages: tuple[str, ...] = STAGES,
+                 on_warning: Callable[[str], None] | None = None) -> None:
         self.progress = progress
+        self._on_warning = on_warning
+        self._told: Counter[str] = Counter()
         self.stages: dict[str, dict[str, Any]] = {}
         self._steps: list[tuple[str, float]] = []  # (sub-step, start time) of the open stage
         self._start: dict[str, float] = {}
@@ -424,6 +448,21 @@ class _Tracker:
             if self._steps:
                 self.stages[name]["steps"] = _step_seconds(self._steps, t1)
 
+    def warn(self, warnings: Iterable[str]) -> None:
+        """Pass each sentence of ``warnings`` not passed yet to ``on_warning`` (a sentence
+        that ``warnings`` holds k times is passed until it has been passed k times)."""
+        if self._on_warning is None:
+            return
+        seen: Counter[str] = Counter()
+        for text in warnings:
+            seen[text] += 1
+            if seen[text] > self._told[text]:
+                self._told[text] += 1
+                try:
+                    self._on_warning(text)
+                except BaseException as exc:  # noqa: BLE001 - as guard(): carried unchanged
+                    raise ProgressAbort(exc) from None
+
     def steps_until_now(self) -> dict[str, float]:
         """Seconds per sub-step of the open stage so far (the last one lasts until now)."""
         return _step_seconds(self._steps, time.perf_counter()) if self._steps else {}
@@ -448,16 +487,24 @@ class MedialOnly:
     summary: dict[str, Any]
 
 
-def medial_only(data: bytes, filename: str, params_kwargs: dict[str, Any]) -> MedialOnly:
-    """Run the first stages and the MAT on STL ``data``; pipeline errors propagate."""
+def medial_only(data: bytes, filename: str, params_kwargs: dict[str, Any], *,
+                on_warning: Callable[[str], None] | None = None) -> MedialOnly:
+    """Run the first stages and the MAT on STL ``data``; pipeline errors propagate.
+    ``on_warning(text)`` gets each stage's warnings when the stage ends."""
     params = ReconstructParams(**params_kwargs)
-    tracker = _Tracker(guard(None), stages=MEDIAL_ONLY_STAGES)
-    with tracker.stage("ingest", ReconstructionFailed):
-        ingested = ingest(data, filename, params)
-    with tracker.stage("prepare", ReconstructionFailed):
-        prepared = prepare(ingested.mesh, params.target_faces)
-    with tracker.stage("medial", ReconstructionFailed):
-        stage = run_medial(prepared.reference, params.mat_method)
+    tracker = _Tracker(guard(None), stages=MEDIAL_ONLY_STAGES, on_warning=on_warning)
+    try:
+        with tracker.stage("ingest", ReconstructionFailed):
+            ingested = ingest(data, filename, params)
+        tracker.warn(ingested.report.get("warnings", ()))
+        with tracker.stage("prepare", ReconstructionFailed):
+            prepared = prepare(ingested.mesh, params.target_faces)
+        tracker.warn(prepared.report.get("warnings", ()))
+        with tracker.stage("medial", ReconstructionFailed):
+            stage = run_medial(prepared.reference, params.mat_method)
+        tracker.warn(stage.report.get("warnings", ()))
+    except ProgressAbort as abort:
+        raise abort.original from None
     report = stage.report
     summary = {
         "input": filename,

@@ -1,25 +1,40 @@
-"""``to2cad reconstruct`` as a subprocess: outputs and exit codes 0 / 2 / 1."""
+"""``to2cad reconstruct`` as a subprocess: outputs and exit codes 0 / 2 / 1, bad input
+refused before the pipeline's heavy modules load, ``--version``."""
 
 from __future__ import annotations
 
 import json
 import subprocess
+import sys
+from importlib import metadata
 from pathlib import Path
 
 import pytest
 
 from tests.integration.conftest import TIMINGS, TO2CAD, service_env
-from tests.integration.samples import bad_inputs, box_stl, tetrahedron_stl
+from tests.integration.samples import (
+    bad_inputs,
+    binary_stl,
+    box_stl,
+    box_triangles,
+    tetrahedron_stl,
+)
 
 pytestmark = pytest.mark.integration
 EXPECTED = {"model.step", "preview.glb", "mesh.msh", "mesh.inp", "mesh.bdf", "mesh.vtu",
             "report.json", "report.html", "skeleton.ply", "medial.npz"}
 
 
-def _run(tmp_path: Path, *args: str) -> subprocess.CompletedProcess[str]:
-    env = service_env(data_dir=str(tmp_path / "unused-data"))
-    return subprocess.run([*TO2CAD, "reconstruct", *args], env=env, capture_output=True,
-                          text=True, timeout=300, cwd=tmp_path)
+#: what a bad input must be refused without: the stages' numba, OCC and SciPy
+HEAVY_MODULES = ("numba", "OCP", "scipy", "gmsh", "pymeshlab", "trimesh", "pipeline.run")
+
+
+def _run(tmp_path: Path, *args: str, python_flags: tuple[str, ...] = (),
+         **settings: str) -> subprocess.CompletedProcess[str]:
+    env = service_env(data_dir=str(tmp_path / "unused-data"), **settings)
+    command = [sys.executable, *python_flags, *TO2CAD[1:], "reconstruct", *args]
+    return subprocess.run(command, env=env, capture_output=True, text=True, timeout=300,
+                          cwd=tmp_path)
 
 
 def test_success_exit_0_writes_the_contract_outputs(tmp_path: Path, knuckle_stl: Path) -> None:
@@ -38,20 +53,52 @@ def test_success_exit_0_writes_the_contract_outputs(tmp_path: Path, knuckle_stl:
     TIMINGS.append(f"CLI reconstruct {knuckle_stl.name}: {wall_s:.1f} s wall, exit 0")
 
 
-@pytest.mark.parametrize("case", ["truncated", "png", "zero_triangles"])
-def test_invalid_input_exit_2_one_line_no_traceback(tmp_path: Path, case: str) -> None:
-    data, _, code = bad_inputs()[case]
+def _flat_box() -> bytes:
+    flat = box_triangles()
+    flat[:, :, 2] = 0.0
+    return binary_stl(flat)
+
+
+#: case -> (file bytes or None for a path that does not exist, settings, error code,
+#: a text the error line must hold)
+REFUSED = {
+    **{case: (bad_inputs()[case][0], {}, bad_inputs()[case][2], "")
+       for case in ("truncated", "png", "zero_triangles")},
+    "missing": (None, {}, "input_not_found", "does not exist"),
+    "flat": (_flat_box(), {}, "degenerate_mesh", "no volume"),
+    # the API's limit, from the same setting: the box has 12 triangles
+    "over_the_limit": (box_stl(), {"max_triangles": "10"}, "too_many_triangles",
+                       "the limit is 10"),
+}
+
+
+@pytest.mark.parametrize("case", list(REFUSED))
+def test_invalid_input_exit_2_one_line_before_the_heavy_imports(tmp_path: Path,
+                                                                 case: str) -> None:
+    data, settings, code, text = REFUSED[case]
     model = tmp_path / "bad.stl"
-    model.write_bytes(data)
-    proc = _run(tmp_path, str(model), "--out", str(tmp_path / "out"), "-q")
+    if data is not None:
+        model.write_bytes(data)
+    proc = _run(tmp_path, str(model), "--out", str(tmp_path / "out"), "-q", "--json",
+                python_flags=("-X", "importtime"), **settings)
     assert proc.returncode == 2
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and code in lines[0] and "Traceback" not in proc.stderr
+    imported = {line.rsplit("|", 1)[1].strip() for line in proc.stderr.splitlines()
+                if line.startswith("import time:")}
+    assert "pipeline.ingest.screen" in imported or case == "missing"  # the report is real
+    assert imported.isdisjoint(HEAVY_MODULES), imported & set(HEAVY_MODULES)
+    lines = [line for line in proc.stderr.strip().splitlines()
+             if not line.startswith("import time:")]
+    assert len(lines) == 1 and lines[0].startswith(f"to2cad: error: {code}: ")
+    assert text in lines[0] and "Traceback" not in proc.stderr
+    assert json.loads(proc.stdout)["error"]["code"] == code  # --json: for scripts
+    assert not (tmp_path / "out").exists()
 
 
-def test_missing_file_exit_2(tmp_path: Path, knuckle_stl: Path) -> None:
-    proc = _run(tmp_path, str(tmp_path / "missing.stl"), "--out", str(tmp_path / "o"))
-    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
+def test_version_is_the_installed_distributions(tmp_path: Path) -> None:
+    proc = subprocess.run([*TO2CAD, "--version"], capture_output=True, text=True, timeout=60,
+                          env=service_env(), cwd=tmp_path)
+    assert proc.returncode == 0
+    assert proc.stdout.strip() == f"to2cad {metadata.version('to2cad')}"
 
 
 def test_other_failure_exit_1(tmp_path: Path) -> None:

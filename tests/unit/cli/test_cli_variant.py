@@ -55,3 +55,18 @@ def test_reuse_refuses_another_model_or_analysis_options(first: tuple[Path, Path
     assert main(["variant", str(tmp_path), "--out", str(tmp_path / "c"), "-q"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "invalid_state" in err[0]
+
+
+def test_a_variant_that_changes_nothing_says_so_and_exits_2(first: tuple[Path, Path],
+                                                            tmp_path: Path,
+                                                            capsys: pytest.CaptureFixture) -> None:
+    model, out = first
+    for argv in (["variant", str(out)],  # no option at all
+                 ["variant", str(out), "--thickness-scale", "1", "--strategy", "faceted"],
+                 ["reconstruct", str(model), "--reuse", str(out), "--strategy", "faceted",
+                  "--target-faces", "400"]):  # the stored run's own parameters
+        assert main([*argv, "--out", str(tmp_path / "same"), "-q"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("to2cad: error: no_change: nothing to change")
+        assert "--thickness-scale" in err[0] and "thickness_scale=1.0" in err[0]
+        assert not (tmp_path / "same").exists()

@@ -117,7 +117,8 @@ def test_no_module_imports_another_modules_private_names() -> None:
     assert offenders == []
 
 
-@pytest.mark.parametrize("module", ["pipeline.ingest.stl", "pipeline.errors"])
+@pytest.mark.parametrize("module", ["pipeline.ingest.stl", "pipeline.ingest.screen",
+                                    "pipeline.errors"])
 def test_the_modules_the_api_imports_stay_light(module: str) -> None:
     """The API imports these at the door; they must not pull in a stage or a kernel."""
     edges = _edges()
@@ -127,7 +128,8 @@ def test_the_modules_the_api_imports_stay_light(module: str) -> None:
         if m not in seen:
             seen.add(m)
             todo += edges[m]
-    allowed = {"pipeline", "pipeline.ingest", "pipeline.ingest.stl", "pipeline.errors",
+    allowed = {"pipeline", "pipeline.ingest", "pipeline.ingest.stl", "pipeline.ingest.screen",
+               "pipeline.errors",
                "pipeline.tolerances"}
     assert seen <= allowed, seen - allowed
 
