@@ -71,7 +71,7 @@ def test_the_params_and_job_models_are_described(client: TestClient) -> None:
         assert prop.get("description"), name
         assert "default" in prop, name
     assert job_params["thickness_scale"]["minimum"] == 0.1
-    assert job_params["target_faces"]["minimum"] == 4
+    assert job_params["target_faces"]["minimum"] == 100  # the CLI's --target-faces range too
     for model in ("JobOut", "ArtifactOut", "Progress", "StageOut"):
         for name, prop in schemas[model]["properties"].items():
             assert prop.get("description"), f"{model}.{name}"
