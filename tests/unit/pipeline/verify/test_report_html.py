@@ -50,3 +50,51 @@ def test_glb_check_lets_a_host_signal_through(monkeypatch):
     monkeypatch.setattr(pygltflib.GLTF2, "load_from_bytes", staticmethod(out_of_memory))
     with pytest.raises(MemoryError):
         glb_report(b"glTF")
+
+
+def _sample_report() -> dict:
+    return {
+        "strategy": "polygonal", "valid_solid": True, "n_solids": 1, "n_faces": 62,
+        "faces_by_type": {"bspline": 46, "plane": 12, "cylinder": 4},
+        "volume_mm3": 21_980.4, "input_volume_mm3": 21_912.0, "volume_deviation_pct": 0.312,
+        "distance": {"p95_mm": 0.0431, "max_mm": 0.61, "p95_pct_diag": 0.14},
+        "fea": {"n_tets": 45_688, "order": 1, "min_sicn": 0.0028, "element_size_mm": 1.66},
+        "thickness": {"min_mm": 1.2, "max_mm": 9.5, "median_mm": 3.1,
+                      "histogram": {"edges_mm": [1.0, 2.0, 3.0, 4.0], "counts": [5, 40, 12]}},
+        "stages": {"ingest": {"seconds": 0.4}, "medial": {"seconds": 12.5},
+                   "reconstruct": {"seconds": 20.0}},
+        "stiffness": {"status": "ok", "proposal": {"strain_energy_J": 0.0123},
+                      "reconstruction": {"strain_energy_J": 0.0127}, "energy_ratio": 1.0325,
+                      "energy_ratio_uncertainty": 0.021, "energy_volume_ratio": 1.04,
+                      "discretisation_error_pct": 1.4},
+        "warnings": ["mesh repaired: 3 holes closed"],
+    }
+
+
+def test_report_html_is_formatted_for_people():
+    box = weld(box_triangles(size=(10.0, 4.0, 2.0)))
+    page = render_report_html(_sample_report(), input_mesh=box, reconstruction=box).decode()
+    shown = page.split("<details>")[0]  # what a reader sees before the raw JSON
+    text = re.sub(r"<[^>]+>", " ", shown)
+    assert "True" not in text and "False" not in text and "{'" not in text
+    assert re.search(r"e[+-]\d\d", text) is None  # no exponents for these magnitudes
+    assert shown.index("Warnings") < shown.index("<h2>Result")  # warnings at the top
+    assert "yes (1 solid)" in text
+    assert "21,980 mm³" in text and "45,688 tetrahedra" in text and "+0.31 %" in text
+    faces = re.search(r"<table class='faces'>(.*?)</table>", shown).group(1)
+    assert re.findall(r"<td>([a-z]+)</td>", faces) == ["bspline", "plane", "cylinder"]
+    assert len(re.findall(r"<span class='bar'", re.search(
+        r"<table class='timings'>(.*?)</table>", shown).group(1))) == 3
+    histogram = re.search(r"<table class='histogram'>(.*?)</table>", shown).group(1)
+    assert len(re.findall(r"<span class='bar'", histogram)) == 3
+    assert "1.032 ± 0.02100" in text and "Discretisation error" in text
+    assert "condition number" in text  # the SICN figure explained
+
+
+def test_one_number_format():
+    from pipeline.verify.report_html import fmt_number
+
+    assert fmt_number(21_980.4) == "21,980" and fmt_number(21_912) == "21,912"
+    assert fmt_number(1.66, "mm") == "1.660 mm" and fmt_number(0.0028) == "0.002800"
+    assert fmt_number(True) == "yes" and fmt_number(None) == "—"
+    assert fmt_number(2.5e-7) == "2.500e-07"
