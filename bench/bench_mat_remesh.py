@@ -24,6 +24,9 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "bench"))
+from sections import require_inputs  # noqa: E402
+
 DEFAULT_CORPUS = REPO.parent / "shared" / "corpus"
 GOALS_S = {"box_coarse": 2.0, "box_fine": 2.0, "pymoto_pillow_block": 10.0}
 
@@ -60,6 +63,7 @@ def main() -> int:
     parser.add_argument("corpus", nargs="?", type=Path, default=DEFAULT_CORPUS)
     parser.add_argument("--cases", nargs="*", default=None)
     args = parser.parse_args()
+    require_inputs(parser, [args.corpus])
     from pipeline.medial.remesh import remesh_for_mat
     from tests.unit.pipeline.medial.box_hole_shapes import box_with_hole_mesh
 

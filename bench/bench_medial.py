@@ -43,6 +43,9 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "bench"))
+from sections import require_inputs  # noqa: E402
+
 DEFAULT_CORPUS = REPO.parent / "shared" / "corpus"
 MARKER = "<!-- bench:medial -->"
 MARKER_END = "<!-- /bench:medial -->"
@@ -366,6 +369,7 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(_child_synthetic(shape, int(n), method,
                                               float(slack[0]) if slack else None)))
         return 0
+    require_inputs(parser, args.paths)  # before the synthetic cases' minutes
     raw: dict = {"synthetic": [], "whole": [], "corpus": []}
 
     def dump() -> None:

@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from sections import put_section  # noqa: E402
+from sections import put_section, require_inputs  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_CORPUS = REPO.parent / "shared" / "corpus"
@@ -184,10 +184,12 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(run_e2e(args.e2e_one)))
         return 0
     if args.from_json:
+        require_inputs(ap, [args.from_json])
         data = json.loads(args.from_json.read_text())
         _write(args.out, _table(data["cases"], data.get("e2e")))
         return 0
     cases = sorted(p for p in args.corpus.glob("*.stl") if not p.name.endswith(AUXILIARY_SUFFIXES))
+    require_inputs(ap, [args.corpus], cases)
     rows = []
     for path in cases:
         rows.append(_in_subprocess("case", path))

@@ -31,7 +31,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from run_corpus import _case_files, _companions  # noqa: E402
-from sections import put_section  # noqa: E402
+from sections import put_section, require_inputs  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_CORPUS = REPO.parent / "shared" / "corpus"
@@ -162,8 +162,10 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(run_case(args.child, args.strategy, args.scale, args.companions,
                                   args.reports)))
         return 0
+    files = _case_files(args.paths)
+    require_inputs(ap, args.paths, files)
     rows = []
-    for stl in _case_files(args.paths):
+    for stl in files:
         rows.append(_in_child(stl, args))
         print(json.dumps(rows[-1]), flush=True)
     results = REPO / "bench" / "results"

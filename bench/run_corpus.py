@@ -30,6 +30,9 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "bench"))
+from sections import require_inputs  # noqa: E402
+
 DEFAULT_CORPUS = REPO.parent / "shared" / "corpus"
 AUXILIARY_SUFFIXES = ("_design_space.stl", "_non_design.stl")
 MARKER_BEGIN = "<!-- bench:corpus -->"
@@ -184,8 +187,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
     files = _case_files(args.paths)
-    if not files:
-        parser.error("no STL files found")
+    require_inputs(parser, args.paths, files)
     results = []
     for stl in files:
         print(f"{stl.name} …", flush=True)
