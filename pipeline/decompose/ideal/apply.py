@@ -59,6 +59,7 @@ def apply_primitives(shape: TopoDS_Shape, primitives: tuple[Any, ...]
         if span is not None:
             fuse.append((h.name, _cylinder(h, h.radius_mm + _wall(h), 0.0, span)))
     cut = [(h.name, _cylinder(h, h.radius_mm, C.HOLE_OVERCUT_MM)) for h in holes]
+    left_out: set[str] = set()  # a boss whose fuse or a hole whose cut failed
     for tools, is_fuse in ((fuse, True), (cut, False)):
         if not tools:
             continue
@@ -70,11 +71,17 @@ def apply_primitives(shape: TopoDS_Shape, primitives: tuple[Any, ...]
         for name, tool in tools:
             single = _boolean(shape, tool, fuse=is_fuse)
             if single is None or not _plausible(shape, single, tool, fuse=is_fuse):
+                defining = not is_fuse or not any(h.name == name for h in holes)
+                if defining:
+                    left_out.add(name)
                 warnings.append(f"{name}: the {'fuse' if is_fuse else 'cut'} failed or broke "
-                                "the solid; left out")
+                                "the solid; " + ("left out (its name is on no face)" if defining
+                                                 else "the hole is cut without its plug"))
             else:
                 shape = single
-    return shape, name_faces(shape, primitives), warnings
+    # a primitive left out is named nowhere: not in the STEP, not in the FEA groups
+    kept = tuple(p for p in primitives if p.name not in left_out)
+    return shape, name_faces(shape, kept), warnings
 
 
 def _plausible(before: TopoDS_Shape, after: TopoDS_Shape, tool: TopoDS_Shape, *,

@@ -20,8 +20,20 @@ MIN_PLANE_AREA_MM2: float = 100.0
 MIN_PLANE_AREA_FRACTION: float = 0.02
 #: A cylinder must cover at least this arc around its axis (degrees).
 MIN_CYLINDER_COVERAGE_DEG: float = 300.0
-#: Holes up to this radius are named bolt_hole_k, larger ones bore_k (mm).
+#: Holes up to this radius are named bolt_hole_k (or pin_bore_k on the axis of another
+#: hole or of a boss), larger ones bore_k (mm).
 BOLT_HOLE_MAX_RADIUS_MM: float = 8.0
+#: Two cylinders are coaxial within this angle (deg) and with axis lines this fraction
+#: of the smaller radius apart.
+COAXIAL_DEG: float = 5.0
+COAXIAL_FRACTION: float = 0.3
+#: A hole whose faces leave a gap along its axis wider than this fraction of its radius
+#: runs through separate lugs: a pin bore.
+PIN_GAP_FRACTION: float = 1.0
+#: A boss found on a part with a non-design region is kept only if the region has a
+#: boss of its axis, its radius within this fraction, its axis line within this
+#: fraction of the radius.
+BOSS_MATCH_FRACTION: float = 0.2
 #: Cylinder radius bounds (mm; the upper one also ≤ a quarter of the bbox diagonal).
 MIN_CYLINDER_RADIUS_MM: float = 0.5
 MAX_CYLINDER_RADIUS_MM: float = 100.0

@@ -125,6 +125,10 @@ def detect_primitives(
         planes.append(pfit)
     cylinders = [(kind, _square_to_plane(data, fit, planes, tol), cover)
                  for kind, fit, cover in cylinders]
+    unconfirmed: list[dict[str, Any]] = []
+    if mode == "non_design" and any(kind == "boss" for kind, _, _ in cylinders):
+        progress("ideal: bosses against the non-design region", 0.8)
+        cylinders, unconfirmed = _confirmed_bosses(cylinders, non_design)  # type: ignore[arg-type]
     primitives = _named(data, cylinders, planes, mode)
     if surface is not full:
         primitives = _faces_on(full, surface, primitives)
@@ -136,9 +140,40 @@ def detect_primitives(
               "n_candidate_faces": n_candidate_faces, "n_surface_faces": full.n_faces,
               "n_fit_faces": surface.n_faces,
               "primitives": [p.report() for p in primitives],
+              "unconfirmed_bosses": unconfirmed,
               "time_budget_exhausted": time.process_time() > deadline,
               "seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - cpu0}
     return tuple(primitives), report
+
+
+def _confirmed_bosses(cylinders: list[tuple[str, Any, float]], non_design: Mesh
+                      ) -> tuple[list[tuple[str, Any, float]], list[dict[str, Any]]]:
+    """The cylinders without the bosses the non-design region does not have: a boss is
+    kept when the non-design mesh, fitted on its own, has a boss of the same axis
+    (``COAXIAL_DEG``, axis lines within ``BOSS_MATCH_FRACTION`` r) and radius (within
+    ``BOSS_MATCH_FRACTION``); the others are reported, not named."""
+    reference, _ = detect_primitives(non_design)
+    truth = [c for c in reference if isinstance(c, Cylinder) and c.kind == "boss"]
+    kept, dropped = [], []
+    for kind, fit, cover in cylinders:
+        if kind != "boss" or any(_matches(fit, t) for t in truth):
+            kept.append((kind, fit, cover))
+            continue
+        dropped.append({"radius_mm": round(float(fit.radius), 3),
+                        "axis_dir": [round(float(v), 4) for v in fit.axis],
+                        "point_mm": [round(float(v), 3) for v in fit.point],
+                        "reason": "no boss of this axis and radius in the non-design region"})
+    return kept, dropped
+
+
+def _matches(fit: Any, boss: Cylinder) -> bool:
+    if abs(float(np.asarray(fit.axis) @ boss.axis_dir)) < np.cos(np.radians(C.COAXIAL_DEG)):
+        return False
+    if abs(fit.radius - boss.radius_mm) > C.BOSS_MATCH_FRACTION * boss.radius_mm:
+        return False
+    offset = np.asarray(fit.point) - boss.axis_point
+    off_axis = offset - (offset @ boss.axis_dir) * boss.axis_dir
+    return bool(np.linalg.norm(off_axis) <= C.BOSS_MATCH_FRACTION * boss.radius_mm)
 
 
 def _faces_on(full: Mesh, fitted: Mesh, primitives: list[Any]) -> list[Any]:
@@ -199,11 +234,17 @@ def _named(data: SurfaceData, cylinders: list[tuple[str, Any, float]], planes: l
             name="", kind=kind, axis_point=base, axis_dir=axis, radius_mm=fit.radius,
             extent_mm=(0.0, float(t.max() - t.min())), coverage_deg=cover, faces=fit.faces,
             rms_mm=fit.rms, area_mm2=float(data.areas[fit.faces].sum()), source=source))
-    prefix = {"hole": "bolt_hole", "bore": "bore", "boss": "boss"}
-    for kind, items in by_kind.items():
+    # a small hole on the axis of another hole or of a boss is a pin bore (lugs of a
+    # clevis, a bore through a boss), any other a bolt hole; larger ones are bores
+    pins = [c for c in by_kind["hole"]
+            if _split_along_axis(data, c)
+            or any(_coaxial(c, o) for o in by_kind["hole"] + by_kind["boss"] if o is not c)]
+    by_name = {"bolt_hole": [c for c in by_kind["hole"] if not any(c is q for q in pins)],
+               "pin_bore": pins, "bore": by_kind["bore"], "boss": by_kind["boss"]}
+    for prefix, items in by_name.items():
         items.sort(key=lambda c: tuple(np.round(c.axis_point, 3)))
         for k, c in enumerate(items, 1):
-            out.append(_renamed(c, f"{prefix[kind]}_{k}"))
+            out.append(_renamed(c, f"{prefix}_{k}"))
     planes = sorted(planes, key=lambda p: tuple(np.round(p.point, 3)))
     for k, fit in enumerate(planes, 1):
         out.append(Plane(name=f"flange_{k}", point=fit.point, normal=fit.normal,
@@ -211,6 +252,28 @@ def _named(data: SurfaceData, cylinders: list[tuple[str, Any, float]], planes: l
                          faces=fit.faces, rms_mm=fit.rms,
                          area_mm2=float(data.areas[fit.faces].sum()), source=source))
     return out
+
+
+def _split_along_axis(data: SurfaceData, c: Cylinder) -> bool:
+    """Whether the hole's faces lie in two or more separate axial runs (one bore through
+    the lugs of a clevis): a gap along the axis wider than ``PIN_GAP_FRACTION`` r."""
+    t = (data.mesh.triangles[c.faces] - c.axis_point) @ c.axis_dir  # (k, 3) per corner
+    lo, hi = t.min(axis=1), t.max(axis=1)
+    order = np.argsort(lo)
+    reach = np.maximum.accumulate(hi[order])  # the union of the faces' axial intervals
+    gaps = lo[order][1:] - reach[:-1]
+    return bool(len(gaps) and gaps.max() > C.PIN_GAP_FRACTION * c.radius_mm)
+
+
+def _coaxial(a: Cylinder, b: Cylinder) -> bool:
+    """Whether two cylinders share an axis line (within ``COAXIAL_DEG`` and
+    ``COAXIAL_FRACTION`` of the smaller radius)."""
+    if abs(float(a.axis_dir @ b.axis_dir)) < np.cos(np.radians(C.COAXIAL_DEG)):
+        return False
+    offset = b.axis_point - a.axis_point
+    off_axis = offset - (offset @ a.axis_dir) * a.axis_dir
+    return bool(np.linalg.norm(off_axis)
+                <= C.COAXIAL_FRACTION * min(a.radius_mm, b.radius_mm))
 
 
 def _renamed(c: Cylinder, name: str) -> Cylinder:

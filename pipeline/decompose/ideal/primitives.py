@@ -14,7 +14,7 @@ __all__ = ["Cylinder", "Plane"]
 class Cylinder:
     """An exact cylinder on the surface, mm.
 
-    name : ``bolt_hole_1`` / ``boss_1``.
+    name : ``bolt_hole_1`` / ``pin_bore_1`` / ``bore_1`` / ``boss_1``.
     kind : ``hole`` (material outside, normals towards the axis) or ``boss``.
     axis_point : (3,) the axis point at parameter 0; axis_dir : (3,) unit.
     radius_mm : radius. extent_mm : (t0, t1) axial range of the covered faces.

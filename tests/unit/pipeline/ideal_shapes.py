@@ -65,3 +65,26 @@ def voxel_drilled_plate(h: float = 0.25, size=(30.0, 20.0, 3.0),
     for cx, cy, r in holes:
         occupied &= (x - cx) ** 2 + (y - cy) ** 2 > r ** 2
     return voxel_surface(occupied, h, np.zeros(3))
+
+
+def clevis_mesh(deflection_mm: float = 0.02) -> Mesh:
+    """A base plate 60 x 40 x 5 with two bolt holes (r 3, z axis) and two lugs
+    (8 mm thick, 16 mm high, at y 8-16 and 24-32) with one pin bore (r 4, y axis,
+    at x 45, z 15) through both, tessellated by OCC and welded."""
+    from OCP.BRepAlgoAPI import BRepAlgoAPI_Cut, BRepAlgoAPI_Fuse
+    from OCP.BRepPrimAPI import BRepPrimAPI_MakeBox, BRepPrimAPI_MakeCylinder
+    from OCP.gp import gp_Ax2, gp_Dir, gp_Pnt
+
+    from pipeline.kernels.occ import tessellate
+
+    shape = BRepPrimAPI_MakeBox(60.0, 40.0, 5.0).Shape()
+    for y0 in (8.0, 24.0):
+        lug = BRepPrimAPI_MakeBox(gp_Pnt(37.0, y0, 5.0), 16.0, 8.0, 16.0).Shape()
+        shape = BRepAlgoAPI_Fuse(shape, lug).Shape()
+    tools = [BRepPrimAPI_MakeCylinder(gp_Ax2(gp_Pnt(x, y, -1.0), gp_Dir(0, 0, 1)), 3.0, 7.0)
+             for x, y in ((12.0, 10.0), (12.0, 30.0))]
+    tools.append(BRepPrimAPI_MakeCylinder(gp_Ax2(gp_Pnt(45.0, -1.0, 15.0), gp_Dir(0, 1, 0)),
+                                          4.0, 42.0))
+    for tool in tools:
+        shape = BRepAlgoAPI_Cut(shape, tool.Shape()).Shape()
+    return weld(tessellate(shape, deflection_mm).triangles)

@@ -219,3 +219,74 @@ def test_a_primitive_left_out_is_a_warning_of_the_judged_candidate():
     judged = judge(BRepPrimAPI_MakeBox(40.0, 20.0, 5.0).Shape(), full=False)
     assert judged.check.n_solids == 1 and judged.check.valid
     assert len(judged.warnings) == 1 and "boss_9" in judged.warnings[0]
+
+
+def test_holes_are_named_by_what_they_are():
+    """Bolt holes in the plate, one pin bore through both lugs of a clevis (coaxial
+    holes: pin_bore, not bolt_hole), as #18 asked of a bracket whose pin bore was
+    named bolt_hole_3."""
+    from ideal_shapes import clevis_mesh
+
+    ideal = detect_ideal_geometry(clevis_mesh())
+    holes = {h.name: h for h in _holes(ideal)}
+    bolts = sorted(n for n in holes if n.startswith("bolt_hole"))
+    pins = sorted(n for n in holes if n.startswith("pin_bore"))
+    assert bolts == ["bolt_hole_1", "bolt_hole_2"], sorted(holes)
+    assert pins and all(abs(holes[n].axis_dir[1]) > 0.99 for n in pins), sorted(holes)
+    assert all(abs(holes[n].radius_mm - 4.0) < 0.05 for n in pins)
+    assert all(abs(holes[n].radius_mm - 3.0) < 0.05 for n in bolts)
+
+
+def test_bosses_are_checked_against_the_non_design_region():
+    """With a non-design region, a boss is named only if the region has a boss of that
+    axis and radius (#18: horizontal r 4 bosses reported where the non-design file had
+    vertical r 9 ones)."""
+    from OCP.BRepAlgoAPI import BRepAlgoAPI_Fuse
+    from OCP.BRepPrimAPI import BRepPrimAPI_MakeBox, BRepPrimAPI_MakeCylinder
+    from OCP.gp import gp_Ax2, gp_Dir, gp_Pnt
+
+    from pipeline.core.meshops import weld
+    from pipeline.decompose.ideal.detect import _confirmed_bosses
+    from pipeline.decompose.ideal.fit import CylinderFit
+    from pipeline.kernels.occ import tessellate
+
+    plate = BRepPrimAPI_MakeBox(60.0, 40.0, 5.0).Shape()
+    boss = BRepPrimAPI_MakeCylinder(gp_Ax2(gp_Pnt(20.0, 20.0, 5.0), gp_Dir(0, 0, 1)), 9.0, 12.0)
+    non_design = weld(tessellate(BRepAlgoAPI_Fuse(plate, boss.Shape()).Shape(), 0.02).triangles)
+
+    def fit(point, axis, radius):
+        return CylinderFit(point=np.array(point, float), axis=np.array(axis, float),
+                           radius=radius, faces=np.arange(4), rms=0.01, hole=False)
+
+    true = ("boss", fit([20.0, 20.0, 9.0], [0, 0, 1], 9.1), 360.0)
+    wrong = ("boss", fit([20.0, 11.0, 9.0], [1, 0, 0], 4.0), 320.0)
+    hole = ("hole", fit([50.0, 30.0, 0.0], [0, 0, 1], 3.0), 360.0)
+    kept, dropped = _confirmed_bosses([true, wrong, hole], non_design)
+    assert [k for k, _, _ in kept] == ["boss", "hole"] and kept[0][1] is true[1]
+    assert len(dropped) == 1 and dropped[0]["radius_mm"] == 4.0
+    assert "non-design" in dropped[0]["reason"]
+
+
+def test_a_hole_left_out_is_named_nowhere(monkeypatch):
+    """#18: a bracket's bolt_hole_4 was reported left out yet named in the STEP and the
+    FEA groups (the base's own hole wall matched its cylinder). A primitive whose
+    defining boolean fails is named on no face. The failure is forced here: the real
+    booleans of the same path are exercised by the drilled-plate tests above."""
+    from OCP.BRepAlgoAPI import BRepAlgoAPI_Cut
+    from OCP.BRepPrimAPI import BRepPrimAPI_MakeBox, BRepPrimAPI_MakeCylinder
+    from OCP.gp import gp_Ax2, gp_Dir, gp_Pnt
+
+    from pipeline.decompose.ideal import apply as apply_mod
+
+    box = BRepPrimAPI_MakeBox(40.0, 20.0, 5.0).Shape()
+    drill = BRepPrimAPI_MakeCylinder(gp_Ax2(gp_Pnt(10, 10, -1), gp_Dir(0, 0, 1)), 3.0, 7.0)
+    drilled = BRepAlgoAPI_Cut(box, drill.Shape()).Shape()
+    hole = Cylinder(name="bolt_hole_1", kind="hole", axis_point=np.array([10.0, 10.0, 0.0]),
+                    axis_dir=np.array([0.0, 0.0, 1.0]), radius_mm=3.0, extent_mm=(0.0, 5.0),
+                    coverage_deg=360.0, faces=np.arange(3), rms_mm=0.01, area_mm2=94.0)
+    _, names, warnings = apply_mod.apply_primitives(drilled, (hole,))
+    assert "bolt_hole_1" in names and warnings == []
+    monkeypatch.setattr(apply_mod, "_plausible", lambda before, after, tool, *, fuse: fuse)
+    _, names, warnings = apply_mod.apply_primitives(drilled, (hole,))
+    assert "bolt_hole_1" not in names
+    assert any("bolt_hole_1" in w and "left out" in w for w in warnings)
