@@ -216,6 +216,9 @@ def create_job(runtime: Runtime, celery: Celery, parts: dict[str, Part], params:
     files: dict[str, str] = {}
     inputs: dict[str, Any] = {
         "files": files, "model_filename": safe_filename(parts["file"].filename, "model.stl"),
+        # role -> the uploaded file's (sanitised) name, for people (the page's params line)
+        "filenames": {role: safe_filename(parts[part].filename, STORED_NAME[role])
+                      for part, role in ROLE_OF_PART.items() if part in parts},
     }
     created = False
     try:

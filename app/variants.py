@@ -137,6 +137,7 @@ def create_variant(runtime: Runtime, celery: Celery, parent: JobView, params: Jo
     source = parent.inputs.get("source_job") or parent.id
     inputs = {"files": dict(parent.inputs.get("files", {})),
               "model_filename": parent.inputs.get("model_filename", "model.stl"),
+              "filenames": dict(parent.inputs.get("filenames", {})),
               "source_job": source}
     job = runtime.ledger.create(params.model_dump(mode="json"), inputs, job_id=job_id,
                                 tenant=tenant, callback_url=callback_url, parent_id=parent.id)

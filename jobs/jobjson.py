@@ -86,6 +86,9 @@ class JobOut(BaseModel):
                                "/v1/jobs/{id}/variants); null otherwise", None)
     input_filename: str | None = _d("the uploaded model's file name (sanitised), e.g. "
                                     "bracket.stl", None)
+    input_files: dict[str, str] = _d(
+        "every uploaded file by role (model, design_space, non_design, load_case): its "
+        "sanitised name; a variant's are its parent's", {})
 
 
 def _progress(job: JobView) -> Progress:
@@ -129,4 +132,13 @@ def job_json(job: JobView, base_url: str, *, webhook_max_attempts: int = 6) -> J
         attempts=job.attempts, worker=job.worker, url=job_url, tenant=job.tenant,
         webhook=webhook, parent_id=job.parent_id,
         input_filename=job.inputs.get("model_filename"),
+        input_files=_input_files(job.inputs),
     )
+
+
+def _input_files(inputs: dict[str, Any]) -> dict[str, str]:
+    """Role -> uploaded file name (jobs from before names were kept: the stored names)."""
+    names = inputs.get("filenames")
+    if isinstance(names, dict):
+        return {str(k): str(v) for k, v in names.items()}
+    return {str(k): str(v) for k, v in inputs.get("files", {}).items()}

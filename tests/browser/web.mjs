@@ -233,6 +233,11 @@ async function mainPhase(page, allow) {
   await shot(page, "viewer-canvas", page.locator(".viewer-host[data-role=original] canvas"));
   await page.locator(".viewer-host[data-role=original] canvas").focus();
   await page.keyboard.press("s");
+  await page.waitForTimeout(400);
+  const both = await canvasStats(page, "original");
+  const seeThrough = await page.locator(".viewer-host[data-role=original]").getAttribute("data-see-through");
+  check("skeleton shows through the translucent solid (S with R on)",
+    seeThrough === "true" && both.warm > 20, JSON.stringify({ seeThrough, ...both }));
   await page.keyboard.press("r");
   await page.waitForTimeout(400);
   const skeletonOnly = await canvasStats(page, "original");
@@ -254,6 +259,15 @@ async function mainPhase(page, allow) {
     check(`figure: ${label}`, figures.includes(label), figures);
   }
   check("figure values filled", /faceted/.test(figures) && /mm³/.test(figures), figures);
+  const filesLine = await page.locator(".job-meta [data-meta=files]").innerText();
+  check("params line names the uploaded file", filesLine.includes(path.basename(opt.stl)), filesLine);
+  const sicn = await page.locator("table.figures abbr.sicn").getAttribute("title");
+  check("min SICN explained in a tooltip", /condition number/.test(sicn || ""), sicn);
+  const elapsedTexts = await page.evaluate(() => [...document.querySelectorAll(".job-meta dd, .t-total")]
+    .map((el) => el.textContent).filter((t) => /\d/.test(t) && !/[0-9a-f]{32}/.test(t)));
+  check("one elapsed time on the page", !/Pipeline time/.test(figures)
+    && (await page.locator(".t-total").innerText()).replace("Elapsed ", "")
+       === (await page.locator(".job-meta [data-meta=elapsed]").innerText()), JSON.stringify(elapsedTexts));
   const stagesText = await page.locator(".timings").innerText();
   check("stage timings listed", ["ingest", "medial", "export"].every((s) => stagesText.includes(s)), stagesText);
 

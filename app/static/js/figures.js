@@ -1,7 +1,7 @@
 // The report's key figures, stage timings, artifact downloads and the thickness legend.
 
 import { downloadArtifact } from "./api.js";
-import { bytes, h, num, pct, seconds } from "./format.js";
+import { bytes, elapsed, h, num, pct, seconds } from "./format.js";
 import { thicknessColour } from "./viewer.js";
 import { toast } from "./toast.js";
 
@@ -19,6 +19,11 @@ const ARTIFACT_INFO = {
 };
 const ARTIFACT_ORDER = Object.keys(ARTIFACT_INFO);
 
+/** What the FEA mesh's quality figure means (gmsh's signed inverse condition number). */
+export const SICN_HELP = "SICN: signed inverse condition number of the worst tetrahedron — 1 for a "
+  + "regular tetrahedron, near 0 for a flat one, negative for an inverted one. Below about 0.1 "
+  + "the worst elements make FE stresses and stiffness unreliable.";
+
 /** [label, value for one report, numeric value for deltas (or null), unit] rows. */
 const FIGURES = [
   ["Strategy", (r) => r.strategy + (r.stage_reports?.reconstruct?.variant ? ` (${r.stage_reports.reconstruct.variant})` : "")],
@@ -29,8 +34,8 @@ const FIGURES = [
   ["Distance p95 / max", (r) => r.distance ? `${num(r.distance.p95_mm, 3)} / ${num(r.distance.max_mm, 3)} mm` : "—"],
   ["Stiffness ratio", (r) => stiffnessText(r), (r) => r.stiffness?.energy_ratio ?? null],
   ["Thickness 2r", (r) => r.thickness ? `${num(r.thickness.min_mm, 2)}–${num(r.thickness.max_mm, 2)} mm (median ${num(r.thickness.median_mm, 2)})` : "—"],
-  ["FEA mesh", (r) => r.mesh_quality ? `${num(r.mesh_quality.n_tets, 0)} tets, order ${r.mesh_quality.order}, min SICN ${num(r.mesh_quality.min_sicn, 3)}` : "—"],
-  ["Pipeline time", (r) => seconds(totalSeconds(r)), (r) => totalSeconds(r), "s"],
+  ["FEA mesh", (r) => r.mesh_quality ? [`${num(r.mesh_quality.n_tets, 0)} tets, order ${r.mesh_quality.order}, min `,
+    h("abbr.sicn", { title: SICN_HELP, tabindex: 0 }, "SICN"), ` ${num(r.mesh_quality.min_sicn, 3)}`] : "—"],
 ];
 
 function facesText(r) {
@@ -44,11 +49,6 @@ function stiffnessText(r) {
   if (!s) return "— (no load case)";
   if (s.status !== "ok" && s.energy_ratio == null) return `— (${s.status}${s.reason ? `: ${s.reason}` : ""})`;
   return `${num(s.energy_ratio, 3)} (energy, recon./proposal)`;
-}
-
-function totalSeconds(r) {
-  const stages = Object.values(r.stages || {});
-  return stages.length ? stages.reduce((t, s) => t + (s.seconds || 0), 0) : null;
 }
 
 /** The key-figures table; with a variant report, a second column and the change. */
@@ -90,13 +90,13 @@ export function stageTimings(job, report) {
   }
   if (!stages.length) return h("p.muted", {}, "No stage has started yet.");
   const max = Math.max(...stages.map((s) => s.seconds || 0), 1e-6);
-  const total = stages.reduce((t, s) => t + (s.seconds || 0), 0);
+  // one elapsed time on the page: the job's own (as in the header), not a sum of stages
   return h("div", {},
     h("ol.timings", {}, stages.map((s) => h("li", { "data-stage": s.name },
       h("span.t-name", {}, s.name),
       h("span.t-bar", { "aria-hidden": "true" }, h("span", { class: s.running ? "running" : "", style: `width:${Math.max(1, 100 * s.seconds / max)}%` })),
       h("span.t-sec", {}, seconds(s.seconds) + (s.running ? "…" : ""))))),
-    h("p.muted.t-total", {}, `Total ${seconds(total)}`));
+    h("p.muted.t-total", {}, `Elapsed ${seconds(elapsed(job))}`));
 }
 
 export function downloads(job) {

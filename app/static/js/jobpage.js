@@ -290,8 +290,18 @@ function renderHead(head, job) {
     h("dl.job-meta", {},
       h("div", {}, h("dt", {}, "Job"), h("dd", {}, h("code", { title: job.id }, job.id))),
       h("div", {}, h("dt", {}, "Submitted"), h("dd", {}, when(job.created_at))),
-      h("div", {}, h("dt", {}, "Elapsed"), h("dd", {}, seconds(elapsed(job)))),
-      h("div", {}, h("dt", {}, "Params"), h("dd", {}, `${p.strategy} · ${p.units} · thickness ×${p.thickness_scale} · FEA order ${p.fea_order}`))));
+      h("div", {}, h("dt", {}, "Elapsed"), h("dd", { "data-meta": "elapsed" }, seconds(elapsed(job)))),
+      h("div", {}, h("dt", {}, "Params"), h("dd", {}, `${p.strategy} · ${p.units} · thickness ×${p.thickness_scale} · FEA order ${p.fea_order}`)),
+      h("div", {}, h("dt", {}, "Files"), h("dd", { "data-meta": "files" }, filesText(job)))));
+}
+
+const ROLE_LABELS = { model: "model", design_space: "design space", non_design: "non-design", load_case: "load case" };
+
+/** Every uploaded file, by role: "model bracket.stl · design space ds.stl · load case lc.json". */
+function filesText(job) {
+  const files = Object.entries(job.input_files || {});
+  if (!files.length) return job.input_filename || "—";
+  return files.map(([role, name]) => `${ROLE_LABELS[role] || role} ${name}`).join(" · ");
 }
 
 /** Layer toggles (checkboxes; keys R, S, G) and Fit (F), applied to every viewer on the page. */

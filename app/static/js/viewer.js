@@ -13,6 +13,8 @@ export const NODES = {
 };
 
 export const BACKGROUND = 0x15191e;
+/** Opacity of the reconstruction while the skeleton is shown with it. */
+export const SEE_THROUGH_OPACITY = 0.3;
 
 /** Whether this browser can create a WebGL context at all. */
 export function webglAvailable() {
@@ -107,7 +109,27 @@ export class Viewer {
   setVisible(name, visible, render = true) {
     const node = this.nodes[name];
     if (node) node.visible = visible;
+    this.updateSeeThrough();
     if (render) this.render();
+  }
+
+  /** With the skeleton on, the solid turns translucent: the medial axis lies inside it. */
+  updateSeeThrough() {
+    const solid = this.nodes.reconstruction, skeleton = this.nodes.skeleton;
+    const on = !!(solid?.visible && skeleton?.visible);
+    solid?.traverse((obj) => {
+      if (!obj.isMesh) return;
+      for (const m of [].concat(obj.material)) {
+        m.userData.opaque ??= { transparent: m.transparent, opacity: m.opacity, depthWrite: m.depthWrite };
+        const o = m.userData.opaque;
+        m.transparent = on || o.transparent;
+        m.opacity = on ? SEE_THROUGH_OPACITY : o.opacity;
+        m.depthWrite = on ? false : o.depthWrite;
+        m.needsUpdate = true;
+      }
+      obj.renderOrder = on ? 1 : 0;
+    });
+    this.container.dataset.seeThrough = on ? "true" : "false";
   }
 
   /** Frame the visible model from an isometric direction. */

@@ -234,3 +234,17 @@ def test_optional_parts_are_stored_with_the_job(client: TestClient, settings: Se
         "design_space.stl", "load_case.json", "model.stl", "non_design.stl"]
     assert (inputs / "model.stl").read_bytes() == box_stl()
     assert not list(settings.upload_tmp_dir.iterdir())
+
+
+def test_the_job_names_every_uploaded_file_by_role(client: TestClient) -> None:
+    r = client.post("/v1/jobs", files={
+        "file": ("bracket v2.stl", box_stl(), "model/stl"),
+        "design_space": ("space.stl", box_stl(), "model/stl"),
+        "load_case": ("case 1.json", b'{"name": "x"}', "application/json")})
+    assert r.status_code == 202, r.text
+    files = r.json()["input_files"]
+    assert set(files) == {"model", "design_space", "load_case"}
+    assert files["design_space"] == "space.stl" and files["model"].endswith(".stl")
+    assert "/" not in "".join(files.values())
+    again = client.get(f"/v1/jobs/{r.json()['id']}").json()
+    assert again["input_files"] == files
