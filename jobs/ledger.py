@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import builtins
 import uuid
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import Engine, delete, func, select, text, update
+from sqlalchemy import Engine, delete, func, or_, select, text, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, selectinload, sessionmaker
 
@@ -79,6 +79,18 @@ class JobView:
     requeues: int = 0
     deliveries: tuple[DeliveryView, ...] = field(default=())
     parent_id: str | None = None
+
+
+@dataclass(frozen=True)
+class Holder:
+    """What a supervisor needs of a job: its status, which attempt and process hold it,
+    and when it last changed (a progress report, a state change)."""
+
+    status: JobStatus
+    attempts: int
+    worker: str | None
+    stage: str | None
+    updated_at: datetime
 
 
 class AnyTenant:
@@ -216,19 +228,34 @@ class Ledger:
         with self._session() as session:
             session.execute(update(Job).where(Job.id == job_id).values(task_id=task_id))
 
-    def start_attempt(self, job_id: str, *, worker: str | None = None) -> JobView:
-        """queued|running -> running, a new attempt with fresh progress."""
+    def start_attempt(self, job_id: str, *, worker: str | None = None,
+                      stale_before: datetime | None = None) -> JobView:
+        """queued|running -> running, a new attempt with fresh progress.
+
+        ``stale_before``: claim the job only if it is queued, or running with no
+        heartbeat since then (its holder is gone); otherwise raise
+        :class:`IllegalTransition`. One conditional ``UPDATE``, so of two deliveries
+        of one job racing here exactly one wins. The returned ``attempts`` is the
+        winner's fencing token: :meth:`record_progress`, :meth:`heartbeat` and
+        :meth:`finish` given ``attempt=`` write nothing once another attempt started.
+        """
         now = utcnow()
+        claim = []
+        if stale_before is not None:
+            claim = [or_(Job.status == JobStatus.QUEUED.value, Job.heartbeat_at.is_(None),
+                         Job.heartbeat_at < stale_before)]
         with self._session() as session:
             self._transition(
-                session, job_id, JobStatus.RUNNING,
+                session, job_id, JobStatus.RUNNING, *claim,
                 attempts=Job.attempts + 1, started_at=now, stage=None, fraction=0.0,
                 worker=worker, heartbeat_at=now,
             )
         return self.get(job_id)  # type: ignore[return-value]
 
-    def record_progress(self, job_id: str, stage: str, fraction: float) -> JobStatus | None:
-        """Store progress of a running job; returns the job's status afterwards.
+    def record_progress(self, job_id: str, stage: str, fraction: float, *,
+                        attempt: int | None = None) -> JobStatus | None:
+        """Store progress of a running job; returns the job's status afterwards (None if
+        the job is gone, or ``attempt`` is given and another attempt holds the job).
 
         ``stage`` is a pipeline stage, optionally with a sub-step
         (``"prepare: decimate"``); a change of the stage part closes the
@@ -241,7 +268,7 @@ class Ledger:
         now = utcnow()
         with self._session() as session:
             job = session.get(Job, job_id, with_for_update=True)
-            if job is None:
+            if job is None or (attempt is not None and job.attempts != attempt):
                 return None
             if job.status != JobStatus.RUNNING.value:
                 return JobStatus(job.status)
@@ -255,12 +282,15 @@ class Ledger:
             job.heartbeat_at = now
             return JobStatus.RUNNING
 
-    def heartbeat(self, job_id: str, *, worker: str | None = None) -> bool:
+    def heartbeat(self, job_id: str, *, worker: str | None = None,
+                  attempt: int | None = None) -> bool:
         """Record a sign of life of the running attempt; False if the job is not running
-        (or ``worker`` no longer holds it)."""
+        (or ``worker`` / ``attempt`` no longer holds it)."""
         query = update(Job).where(Job.id == job_id, Job.status == JobStatus.RUNNING.value)
         if worker is not None:
             query = query.where(Job.worker == worker)
+        if attempt is not None:
+            query = query.where(Job.attempts == attempt)
         with self._session() as session:
             result = session.execute(query.values(heartbeat_at=utcnow()))
             return bool(result.rowcount)  # type: ignore[attr-defined]
@@ -302,9 +332,36 @@ class Ledger:
                 .values(requeues=Job.requeues + 1, updated_at=now))
             return bool(result.rowcount)  # type: ignore[attr-defined]
 
+    def requeue_stale(self, job_id: str, cutoff: datetime) -> bool:
+        """running -> queued for a job whose heartbeat (and last progress) is older than
+        ``cutoff``, counted in ``requeues``; False if it beat meanwhile or another
+        process re-queued it first."""
+        now = utcnow()
+        with self._session() as session:
+            result = session.execute(
+                update(Job).where(
+                    Job.id == job_id, Job.status == JobStatus.RUNNING.value,
+                    func.coalesce(Job.heartbeat_at, Job.updated_at) < cutoff,
+                    Job.updated_at < cutoff)
+                .values(status=JobStatus.QUEUED.value, requeues=Job.requeues + 1,
+                        worker=None, heartbeat_at=None, updated_at=now))
+            return bool(result.rowcount)  # type: ignore[attr-defined]
+
+    def holders(self, job_ids: Sequence[str]) -> dict[str, Holder]:
+        """Who holds each of ``job_ids`` now (jobs not in the ledger are left out)."""
+        if not job_ids:
+            return {}
+        with self._session() as session:
+            rows = session.execute(
+                select(Job.id, Job.status, Job.attempts, Job.worker, Job.stage, Job.updated_at)
+                .where(Job.id.in_(list(job_ids))))
+            return {r.id: Holder(JobStatus(r.status), r.attempts, r.worker, r.stage,
+                                 r.updated_at) for r in rows}
+
     def finish(self, job_id: str, status: JobStatus, *, error_code: str | None = None,
-               error_message: str | None = None) -> JobView:
-        """running (or queued, for failures) -> a terminal state."""
+               error_message: str | None = None, attempt: int | None = None) -> JobView:
+        """running (or queued, for failures) -> a terminal state; with ``attempt``, only
+        while that attempt holds the job (else :class:`IllegalTransition`)."""
         if not status.is_terminal:
             raise ValueError(f"{status} is not a terminal state")
         now = utcnow()
@@ -312,8 +369,9 @@ class Ledger:
                                       error_message=_no_nul(error_message))
         if status is JobStatus.SUCCEEDED:
             values["fraction"] = 1.0
+        fence = [Job.attempts == attempt] if attempt is not None else []
         with self._session() as session:
-            self._transition(session, job_id, status, **values)
+            self._transition(session, job_id, status, *fence, **values)
             _close_open_stages(session, job_id, now)
         return self.get(job_id)  # type: ignore[return-value]
 
@@ -329,10 +387,11 @@ class Ledger:
             result = session.execute(delete(Job).where(Job.id == job_id))
             return bool(result.rowcount)  # type: ignore[attr-defined]
 
-    def _transition(self, session: Session, job_id: str, new: JobStatus, **values: Any) -> None:
+    def _transition(self, session: Session, job_id: str, new: JobStatus, *conditions: Any,
+                    **values: Any) -> None:
         allowed = [s.value for s in ALLOWED_PREDECESSORS[new]]
         result = session.execute(
-            update(Job).where(Job.id == job_id, Job.status.in_(allowed))
+            update(Job).where(Job.id == job_id, Job.status.in_(allowed), *conditions)
             .values(status=new.value, updated_at=utcnow(), **values)
         )
         if result.rowcount != 1:  # type: ignore[attr-defined]

@@ -8,6 +8,7 @@ the only source of truth about a job.
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -72,18 +73,16 @@ def enqueue_webhook(app: Celery, job_id: str, attempt: int = 1, *, countdown_s: 
 
 
 def revoke(app: Celery, task_id: str) -> None:
-    """Broadcast a revoke; a worker running the task kills the process executing it.
+    """Broadcast a revoke: a queued message of the task is discarded by every worker.
 
-    On the embedded filesystem broker the revoke only discards a queued message:
-    there a terminated pool process left the worker consuming nothing more
-    (seen in the embedded cancel test), so a running job stops cooperatively at
-    its next progress report, where the task sees the ledger's ``cancelled``.
+    A running task is not signalled from here: the worker's main process sees the
+    job cancelled in the ledger and stops the pool process itself, SIGTERM then
+    SIGKILL after ``TO2CAD_CANCEL_GRACE_S`` (``worker.supervision``); the task also
+    stops at its next progress report. (Celery's ``terminate=True`` sent one SIGTERM,
+    which a pool process stuck in a C extension outlived, and dropped the request from
+    the worker's active set, so nothing could follow it up.)
     """
-    options = app.conf.broker_transport_options or {}
-    if "data_folder_in" in options:
-        app.control.revoke(task_id)
-        return
-    app.control.revoke(task_id, terminate=True, signal="SIGTERM")
+    app.control.revoke(task_id)
 
 
 #: kombu's Redis transport keeps priorities 0, 3, 6, 9 in separate lists
@@ -102,6 +101,42 @@ def queue_depth(app: Celery, queue: str) -> int:
         keys = [queue if p == 0 else f"{queue}{_REDIS_PRIORITY_SEP}{p}"
                 for p in _REDIS_PRIORITY_STEPS]
         return int(sum(client.llen(key) for key in keys))
+
+
+#: More waiting messages than this are not read by :func:`waiting_task_ids` (None).
+MAX_SCANNED_MESSAGES = 10_000
+
+
+def waiting_task_ids(app: Celery, queue: str) -> set[str] | None:
+    """Task ids of the messages waiting in ``queue``; None when they cannot all be read
+    (more than :data:`MAX_SCANNED_MESSAGES`, or one unreadable: being written)."""
+    options = app.conf.broker_transport_options or {}
+    if "data_folder_in" in options:
+        folder = Path(options["data_folder_in"])
+        files = sorted(folder.glob(f"*.{queue}.msg")) if folder.is_dir() else []
+        if len(files) > MAX_SCANNED_MESSAGES:
+            return None
+        raws: list[bytes] = []
+        for path in files:
+            try:
+                raws.append(path.read_bytes())
+            except FileNotFoundError:
+                continue  # taken by a worker meanwhile
+    else:
+        with app.connection_for_read() as connection:
+            client = connection.default_channel.client
+            keys = [queue if p == 0 else f"{queue}{_REDIS_PRIORITY_SEP}{p}"
+                    for p in _REDIS_PRIORITY_STEPS]
+            if sum(int(client.llen(key)) for key in keys) > MAX_SCANNED_MESSAGES:
+                return None
+            raws = [raw for key in keys for raw in client.lrange(key, 0, MAX_SCANNED_MESSAGES)]
+    ids = set()
+    for raw in raws:
+        try:
+            ids.add(str(json.loads(raw)["headers"]["id"]))
+        except (ValueError, KeyError, TypeError):
+            return None
+    return ids
 
 
 def check_broker(app: Celery, *, timeout_s: float = 3.0) -> None:

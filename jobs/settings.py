@@ -89,6 +89,17 @@ class Settings(BaseSettings):
     watchdog_max_requeues: int = Field(default=3, ge=0, le=100)
     task_memory_limit_mb: int | None = Field(default=None, ge=64,
                                              description="RLIMIT_AS of a task; unset: none.")
+    # -- supervision of the pool children (worker.supervision)
+    stage_timeout_s: float = Field(
+        default=600, gt=0, description="A stage reporting no progress this long fails the "
+        "job stage_timeout (its pool process is killed).")
+    stage_timeouts_s: dict[str, float] = Field(
+        default_factory=dict, description='Per-stage budgets, e.g. {"export": 900} (JSON); '
+        "stages not named get stage_timeout_s.")
+    cancel_grace_s: float = Field(
+        default=5.0, gt=0, le=300, description="From a job's cancel (or failure) to SIGKILL of "
+        "the pool process still running it after SIGTERM.")
+    supervise_interval_s: float = Field(default=1.0, gt=0, le=60)
 
     @field_validator("data_dir")
     @classmethod
@@ -148,7 +159,19 @@ class Settings(BaseSettings):
             raise ValueError("TO2CAD_STORAGE_URL must not contain '..'")
         return self
 
+    @field_validator("stage_timeouts_s")
+    @classmethod
+    def _positive_stage_budgets(cls, value: dict[str, float]) -> dict[str, float]:
+        bad = {stage: s for stage, s in value.items() if not s > 0}
+        if bad:
+            raise ValueError(f"TO2CAD_STAGE_TIMEOUTS_S must be positive seconds: {bad}")
+        return value
+
     # -- derived values ---------------------------------------------------
+
+    def stage_budget_s(self, stage: str | None) -> float:
+        """Seconds a stage (top-level name, ``"export"``) may go without a progress report."""
+        return self.stage_timeouts_s.get(stage or "", self.stage_timeout_s)
 
     @property
     def stale_after_s(self) -> float:

@@ -20,9 +20,10 @@ class JobStatus(StrEnum):
 TERMINAL_STATES = frozenset({JobStatus.SUCCEEDED, JobStatus.FAILED, JobStatus.CANCELLED})
 
 #: new state -> the states it may be entered from. ``running -> running`` is legal:
-#: a task re-delivered after its worker died starts the job over.
+#: a task re-delivered after its worker died starts the job over; ``running -> queued``
+#: is the watchdog re-queuing a job whose worker stopped beating (jobs.watchdog).
 ALLOWED_PREDECESSORS: dict[JobStatus, frozenset[JobStatus]] = {
-    JobStatus.QUEUED: frozenset(),
+    JobStatus.QUEUED: frozenset({JobStatus.RUNNING}),
     JobStatus.RUNNING: frozenset({JobStatus.QUEUED, JobStatus.RUNNING}),
     JobStatus.SUCCEEDED: frozenset({JobStatus.RUNNING}),
     JobStatus.FAILED: frozenset({JobStatus.QUEUED, JobStatus.RUNNING}),

@@ -151,28 +151,34 @@ def _reconstruct(rt: Runtime, job_id: str) -> None:
         _fail(rt, job_id, "worker_lost", "The job crashed its worker too many times.")
         return
     me = f"{socket.gethostname()}:{os.getpid()}"
-    try:
-        job = rt.ledger.start_attempt(job_id, worker=me)
-    except IllegalTransition:
-        jlog.info("job was finished or cancelled before it started")
+    try:  # the claim: of two deliveries racing here one wins, its attempt is its token
+        job = rt.ledger.start_attempt(
+            job_id, worker=me,
+            stale_before=utcnow() - timedelta(seconds=rt.settings.stale_after_s))
+    except IllegalTransition as exc:
+        jlog.info("job not claimed (%s: finished, cancelled, or held by a live attempt)",
+                  exc.current)
         return
-    jlog.info("job started (attempt %d)", job.attempts)
+    attempt = job.attempts
+    jlog.info("job started (attempt %d)", attempt)
     try:
-        with _heartbeat(rt, job_id, me), _memory_ceiling(rt.settings.task_memory_limit_mb):
+        with _heartbeat(rt, job_id, me, attempt), \
+                _memory_ceiling(rt.settings.task_memory_limit_mb):
             _run(rt, job)
     except JobCancelled:
         jlog.info("job cancelled; stopped cooperatively")
     except MemoryError:
         jlog.warning("memory limit exceeded")
-        _fail(rt, job_id, "memory_limit_exceeded", _MEMORY_MESSAGE)
+        _fail(rt, job_id, "memory_limit_exceeded", _MEMORY_MESSAGE, attempt=attempt)
     except PipelineError as exc:
         if _caused_by(exc, MemoryError):
             jlog.warning("memory limit exceeded (in a stage)")
-            _fail(rt, job_id, "memory_limit_exceeded", _MEMORY_MESSAGE)
+            _fail(rt, job_id, "memory_limit_exceeded", _MEMORY_MESSAGE, attempt=attempt)
             return
         if _caused_by(exc, SoftTimeLimitExceeded):  # a stage wrapped the limit as its failure
             jlog.warning("soft time limit exceeded")
-            _fail(rt, job_id, "time_limit_exceeded", "The job exceeded its time limit.")
+            _fail(rt, job_id, "time_limit_exceeded", "The job exceeded its time limit.",
+                  attempt=attempt)
             return
         if _caused_by(exc, ImportError):
             # A native module failed to load in this pool process (seen once with
@@ -182,19 +188,21 @@ def _reconstruct(rt: Runtime, job_id: str) -> None:
             jlog.error("a module failed to import in this process; exiting: %s", exc.message)
             os._exit(70)
         jlog.info("job failed: %s", exc.message, extra={"code": exc.code})
-        _fail(rt, job_id, exc.code, exc.message)
+        _fail(rt, job_id, exc.code, exc.message, attempt=attempt)
     except SoftTimeLimitExceeded:
         jlog.warning("soft time limit exceeded")
-        _fail(rt, job_id, "time_limit_exceeded", "The job exceeded its time limit.")
+        _fail(rt, job_id, "time_limit_exceeded", "The job exceeded its time limit.",
+              attempt=attempt)
     except RETRYABLE:
         raise
     except Exception as exc:
         if _caused_by(exc, MemoryError):
             jlog.warning("memory limit exceeded (wrapped)")
-            _fail(rt, job_id, "memory_limit_exceeded", _MEMORY_MESSAGE)
+            _fail(rt, job_id, "memory_limit_exceeded", _MEMORY_MESSAGE, attempt=attempt)
             return
         jlog.exception("internal error")
-        _fail(rt, job_id, "internal_error", f"Internal error: {type(exc).__name__}.")
+        _fail(rt, job_id, "internal_error", f"Internal error: {type(exc).__name__}.",
+              attempt=attempt)
 
 
 _MEMORY_MESSAGE = "The job exceeded its memory limit (TO2CAD_TASK_MEMORY_LIMIT_MB)."
@@ -207,14 +215,14 @@ def _heartbeat_is_fresh(rt: Runtime, job: JobView) -> bool:
 
 
 @contextmanager
-def _heartbeat(rt: Runtime, job_id: str, worker: str) -> Iterator[None]:
+def _heartbeat(rt: Runtime, job_id: str, worker: str, attempt: int) -> Iterator[None]:
     """Record a heartbeat every interval from a thread while the block runs."""
     stop = threading.Event()
 
     def beat() -> None:
         while not stop.wait(rt.settings.heartbeat_every_s):
             try:
-                if not rt.ledger.heartbeat(job_id, worker=worker):
+                if not rt.ledger.heartbeat(job_id, worker=worker, attempt=attempt):
                     return  # finished, cancelled, or taken over by another attempt
             except Exception as exc:  # the database is down: the watchdog decides later
                 log.warning("heartbeat failed: %s", exc, extra={"job_id": job_id})
@@ -292,7 +300,8 @@ def _run(rt: Runtime, job: JobView) -> None:
     current = {"stage": ""}
 
     def on_progress(stage: str, fraction: float) -> None:
-        status = rt.ledger.record_progress(job.id, stage, fraction)
+        # None: another attempt holds the job now (re-queued while this one was stuck)
+        status = rt.ledger.record_progress(job.id, stage, fraction, attempt=job.attempts)
         top = stage_name(stage)
         level = logging.INFO if top != current["stage"] else logging.DEBUG
         current["stage"] = top
@@ -304,8 +313,10 @@ def _run(rt: Runtime, job: JobView) -> None:
         output = run_variant(analysis, inputs, params, on_progress)
     else:
         output = run_pipeline(inputs, params, on_progress=on_progress)
-    if rt.ledger.status(job.id) is not JobStatus.RUNNING:
-        raise JobCancelled(job.id)
+    holder = rt.ledger.holders([job.id]).get(job.id)
+    if holder is None or holder.status is not JobStatus.RUNNING \
+            or holder.attempts != job.attempts:
+        raise JobCancelled(job.id)  # cancelled, failed or re-queued meanwhile: store nothing
     stored = []
     try:
         for name, data in output.artifacts.items():
@@ -320,7 +331,7 @@ def _run(rt: Runtime, job: JobView) -> None:
         rt.ledger.put_artifact(job.id, item.name, size=item.size, media_type=item.media_type,
                                sha256=item.sha256)
     try:
-        done = rt.ledger.finish(job.id, JobStatus.SUCCEEDED)
+        done = rt.ledger.finish(job.id, JobStatus.SUCCEEDED, attempt=job.attempts)
     except IllegalTransition as exc:
         raise JobCancelled(job.id) from exc
     jlog.info("job succeeded", extra={"stage": "done"})
@@ -390,9 +401,12 @@ def _caused_by(exc: BaseException, kind: type[BaseException]) -> bool:
     return False
 
 
-def _fail(rt: Runtime, job_id: str, code: str, message: str) -> None:
+def _fail(rt: Runtime, job_id: str, code: str, message: str, *,
+          attempt: int | None = None) -> None:
+    """Mark the job failed (only while ``attempt`` holds it, when given) and notify."""
     try:
-        job = rt.ledger.finish(job_id, JobStatus.FAILED, error_code=code, error_message=message)
+        job = rt.ledger.finish(job_id, JobStatus.FAILED, error_code=code, error_message=message,
+                               attempt=attempt)
     except IllegalTransition:
         log.info("job already terminal; failure %s not recorded", code, extra={"job_id": job_id})
         return

@@ -138,15 +138,15 @@ def pid_alive(pid: int) -> bool:
 def wait_stopped(worker_log: Path, child_pid: int, job_id: str, timeout_s: float = 15) -> str:
     """Wait until the worker stopped working on a cancelled job; say how.
 
-    Either the revoke terminated the pool process executing the task, or a
-    progress report came first and the task stopped itself.
+    Either the worker's supervisor stopped the pool process executing the task
+    (worker.supervision), or a progress report came first and the task stopped itself.
     """
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         text = worker_log.read_text(errors="replace")
         if not pid_alive(child_pid):
-            assert f"Terminating {job_id}" in text
-            return "revoke terminated the pool process"
+            assert f"pool process {child_pid} still runs a job it no longer holds" in text
+            return "the worker's supervisor stopped the pool process"
         if "stopped cooperatively" in text and job_id in text:
             return "stopped cooperatively at the next progress report"
         time.sleep(0.1)

@@ -107,8 +107,9 @@ def test_cancel_mid_run_stops_at_the_next_progress_report(
     seen: list[str] = []
     record = rt.ledger.record_progress
 
-    def record_then_cancel(job: str, stage: str, fraction: float) -> JobStatus | None:
-        status = record(job, stage, fraction)
+    def record_then_cancel(job: str, stage: str, fraction: float, **fence: int
+                           ) -> JobStatus | None:
+        status = record(job, stage, fraction, **fence)
         seen.append(stage)
         if stage.startswith("prepare") and len([s for s in seen if s.startswith("prepare")]) == 1:
             rt.ledger.cancel(job)
