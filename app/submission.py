@@ -32,12 +32,15 @@ from jobs.safejson import UnsafeJson, loads
 from jobs.settings import Settings
 from jobs.webhooks import InvalidCallback, check_callback_url
 from pipeline.errors import InvalidInput
+from pipeline.ingest.formats import TRIMESH_FORMATS, extension, read_trimesh_format
 from pipeline.ingest.stl_stream import check_stl_stream
 
 log = logging.getLogger(__name__)
 
 #: bytes of a load case (JSON; its node sets are lists of coordinates or ids)
 MAX_LOAD_CASE_BYTES = 16 << 20
+#: OBJ/PLY/OFF/3MF models are parsed whole by trimesh at the door (STL streams)
+MAX_OTHER_FORMAT_BYTES = 64 << 20
 MESH_PARTS = ("file", "design_space", "non_design")
 TEXT_PARTS = ("params", "callback_url")
 #: what an Idempotency-Key may look like (printable ASCII, no spaces)
@@ -84,7 +87,11 @@ def validate_parts(parts: dict[str, Part], max_triangles: int,
         raise ApiError(422, "invalid_params", exc.message, exc.details) from exc
     with slots.slot() if slots is not None else nullcontext():
         for name in MESH_PARTS:
-            if name in parts:
+            if name not in parts:
+                continue
+            if name == "file" and extension(parts[name].filename) in TRIMESH_FORMATS:
+                check_other_format(parts[name], max_triangles)
+            else:
                 check_stl(parts[name].path, max_triangles, part=None if name == "file" else name)
         if "load_case" in parts:
             check_load_case(parts["load_case"])
@@ -99,6 +106,22 @@ def check_stl(path: Path, max_triangles: int, *, part: str | None) -> int:
             return check_stl_stream(handle, max_triangles=max_triangles)
     except InvalidInput as exc:
         raise from_invalid_input(exc, part=part) from exc
+
+
+def check_other_format(part: Part, max_triangles: int) -> int:
+    """Validate an OBJ/PLY/OFF/3MF model (read whole with trimesh, so at most
+    ``MAX_OTHER_FORMAT_BYTES``); returns its triangle count."""
+    ext = extension(part.filename)
+    size = part.path.stat().st_size
+    if size > MAX_OTHER_FORMAT_BYTES:
+        raise ApiError(413, "upload_too_large", f"{ext.upper()} models are read whole: at most "
+                       f"{MAX_OTHER_FORMAT_BYTES >> 20} MiB (this one has {size >> 20} MiB); "
+                       "send binary STL for larger ones.")
+    try:
+        return len(read_trimesh_format(part.path.read_bytes(), ext,
+                                       max_triangles=max_triangles))
+    except InvalidInput as exc:
+        raise from_invalid_input(exc) from exc
 
 
 def check_load_case(part: Part) -> None:

@@ -6,8 +6,6 @@ PLY, OFF and 3MF are loaded with trimesh, chosen by the file name's extension.
 
 from __future__ import annotations
 
-import io
-import os
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -18,10 +16,10 @@ from pipeline.core.meshkernels import bad_faces, frozen
 from pipeline.core.meshops import compact, weld
 from pipeline.core.topology import Body, Shells, edge_stats, mesh_shells
 from pipeline.errors import InvalidInput
+from pipeline.ingest.formats import TRIMESH_FORMATS, extension, read_trimesh_format
 from pipeline.ingest.stl import read_stl
 from pipeline.ingest.voxels import VoxelRebuild, rebuild_voxel_soup
 from pipeline.params import UNIT_TO_MM, ReconstructParams, Units
-from pipeline.progress import reraise_if_host
 from pipeline.tolerances import (
     DEGENERATE_AREA_MM2,
     MAX_TRIANGLES_DEFAULT,
@@ -30,8 +28,6 @@ from pipeline.tolerances import (
 
 __all__ = ["IngestResult", "ingest", "load_triangles", "drop_bad_faces", "TRIMESH_FORMATS"]
 
-#: Extensions loaded via trimesh (everything else is treated as STL).
-TRIMESH_FORMATS = ("obj", "ply", "off", "3mf")
 
 
 @dataclass(frozen=True)
@@ -141,40 +137,7 @@ def load_triangles(
     ext = _extension(filename)
     if ext not in TRIMESH_FORMATS:
         return read_stl(data, max_triangles=max_triangles)
-    if len(data) == 0:
-        raise InvalidInput("The file is empty.", code="empty_file")
-    import trimesh
-
-    try:
-        loaded = trimesh.load(
-            io.BytesIO(bytes(data)), file_type=ext, process=False, force="mesh"
-        )
-        vertices = np.asarray(loaded.vertices, dtype=np.float64)  # type: ignore[attr-defined]
-        faces = np.asarray(loaded.faces, dtype=np.int64)  # type: ignore[attr-defined]
-    except Exception as exc:  # trimesh raises many types for bad files
-        reraise_if_host(exc)
-        raise InvalidInput(
-            f"Could not read the file as {ext.upper()}: {exc}", code="unsupported_format"
-        ) from None
-    if len(faces) > max_triangles:
-        raise InvalidInput(
-            f"The mesh has {len(faces)} triangles; the limit is {max_triangles}.",
-            code="too_many_triangles",
-        )
-    if len(faces) == 0:
-        raise InvalidInput("The mesh contains no triangles.", code="no_triangles")
-    # checked here, at the door: Mesh treats bad shapes and indices as programming errors
-    if (vertices.ndim != 2 or vertices.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3
-            or faces.min() < 0 or faces.max() >= len(vertices)):
-        raise InvalidInput(
-            f"The {ext.upper()} file's faces are not triangles over its vertices.",
-            code="unsupported_format",
-        )
-    if not np.isfinite(vertices).all():
-        raise InvalidInput(
-            "The mesh has NaN or infinite coordinates.", code="non_finite_coordinates"
-        )
-    return vertices[faces]
+    return read_trimesh_format(data, ext, max_triangles=max_triangles)
 
 
 def drop_bad_faces(mesh: Mesh) -> tuple[Mesh, int, int]:
@@ -225,4 +188,4 @@ def _voxel_warning(voxels: VoxelRebuild) -> str:
 
 
 def _extension(filename: str) -> str:
-    return os.path.splitext(filename or "")[1].lower().lstrip(".")
+    return extension(filename)

@@ -153,3 +153,15 @@ def test_crossing_shells_are_flagged_not_cavities():
     assert len(result.bodies) == 2 and not any(b.cavities for b in result.bodies)
     assert all(b.intersects_other for b in result.bodies)
     assert any("cross each other" in w for w in result.report["warnings"])
+
+
+@pytest.mark.parametrize("ext", ["ply", "off", "3mf"])
+def test_ply_off_and_3mf_via_trimesh(ext):
+    import trimesh
+
+    mesh = weld(box_triangles((2, 2, 2)))
+    data = trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces),
+                           process=False).export(file_type=ext)
+    data = data.encode() if isinstance(data, str) else bytes(data)
+    result = ingest(data, f"part.{ext}", ReconstructParams())
+    assert result.mesh.volume_mm3 == pytest.approx(8.0) and result.report["format"] == ext
