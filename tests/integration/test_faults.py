@@ -138,6 +138,7 @@ def test_redis_restarted_with_twenty_jobs_queued_every_job_ends_terminal(
     try:
         stack = _stack(make_stack, tmp_path, postgres_url, redis.url, watchdog_max_requeues="5")
         stack.start_worker()
+        stack.start_worker()  # two: the 20 jobs take minutes when the cores are shared
         with stack.client() as client:
             ids = [submit(client, box_stl())["id"] for _ in range(20)]
             _wait_running(client, ids[0], timeout_s=120)
@@ -145,7 +146,7 @@ def test_redis_restarted_with_twenty_jobs_queued_every_job_ends_terminal(
             time.sleep(2)
             redis.start()
             t_restart = time.perf_counter()
-            deadline = time.monotonic() + 300
+            deadline = time.monotonic() + 900  # a box job took 20 s at load 7
             jobs: list[dict[str, Any]] = []
             while time.monotonic() < deadline:
                 jobs = [client.get(f"/v1/jobs/{i}").json() for i in ids]
