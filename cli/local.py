@@ -117,17 +117,16 @@ def _max_triangles() -> int:
 
 def _check_mesh(data: bytes, filename: str, units: str, *, flag: str | None = None) -> None:
     """Parse the mesh under the triangle limit and refuse a flat or degenerate one (numpy
-    only for STL; OBJ/PLY/OFF/3MF through the ingest stage's reader, without OCC)."""
+    only for STL; OBJ/PLY/OFF/3MF with trimesh, as the API's door reads them)."""
     from pipeline.errors import InvalidInput
+    from pipeline.ingest.formats import TRIMESH_FORMATS, extension, read_trimesh_format
     from pipeline.ingest.screen import screen_triangles
     from pipeline.params import UNIT_TO_MM, Units
 
     limit = _max_triangles()
     try:
-        if Path(filename).suffix.lower().lstrip(".") in ("obj", "ply", "off", "3mf"):
-            from pipeline.ingest.stage import load_triangles
-
-            triangles = load_triangles(data, filename, max_triangles=limit)
+        if (ext := extension(filename)) in TRIMESH_FORMATS:
+            triangles = read_trimesh_format(data, ext, max_triangles=limit)
         else:
             from pipeline.ingest.stl import read_stl
 

@@ -29,12 +29,13 @@ def test_the_licence_is_the_apache_2_text_the_metadata_declares() -> None:
     assert project["license"] == "Apache-2.0" and project["license-files"] == ["LICENSE"]
 
 
-def test_python_311_and_312_are_accepted() -> None:
+def test_python_311_to_313_are_accepted() -> None:
     from packaging.specifiers import SpecifierSet
 
     project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
     spec = SpecifierSet(project["requires-python"])
-    assert "3.11.7" in spec and "3.12.1" in spec and "3.10.13" not in spec
+    assert {"3.11.7", "3.12.1", "3.13.0"} <= set(spec.filter(["3.11.7", "3.12.1", "3.13.0"]))
+    assert "3.10.13" not in spec
     assert f"{sys.version_info.major}.{sys.version_info.minor}.0" in spec
     # no invented home: any URL given is a real http(s) address
     for url in project.get("urls", {}).values():

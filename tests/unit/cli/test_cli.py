@@ -140,16 +140,22 @@ def test_missing_file_and_bad_option_exit_2(tmp_path: Path, capsys: pytest.Captu
     assert info.value.code == 2
 
 
-@pytest.mark.parametrize("case", ["flat", "degenerate"])
+def _obj(triangles: np.ndarray) -> bytes:
+    lines = [f"v {x} {y} {z}" for x, y, z in triangles.reshape(-1, 3)]
+    lines += [f"f {3 * i + 1} {3 * i + 2} {3 * i + 3}" for i in range(len(triangles))]
+    return ("\n".join(lines) + "\n").encode()
+
+
+@pytest.mark.parametrize("case", ["flat", "degenerate", "flat_obj"])
 def test_a_mesh_without_volume_is_refused_before_the_pipeline(
         tmp_path: Path, capsys: pytest.CaptureFixture, case: str) -> None:
     box = box_triangles()
-    if case == "flat":  # a closed-looking soup, every triangle in z = 0
+    if case.startswith("flat"):  # a closed-looking soup, every triangle in z = 0
         box[:, :, 2] = 0.0
     else:  # every triangle collapsed onto a line
         box[:, :, 1:] = 0.0
-    model = tmp_path / "bad.stl"
-    model.write_bytes(binary_stl(box))
+    model = tmp_path / ("bad.obj" if case.endswith("obj") else "bad.stl")
+    model.write_bytes(_obj(box) if case.endswith("obj") else binary_stl(box))
     assert main(["reconstruct", str(model), "--out", str(tmp_path / "o"), "-q", "--json"]) == 2
     captured = capsys.readouterr()
     assert captured.err.strip().startswith("to2cad: error: degenerate_mesh: ")
