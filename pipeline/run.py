@@ -328,6 +328,9 @@ def _build(analysis: Analysis, params: ReconstructParams, load_case: LoadCase | 
         else:
             sizing = fea_sizing(prepared.mesh, params.fea_element_size_mm,
                                 medial_radii=shape.axis.radii)
+            if proposal_case is not None:  # like with like: the proposal's tet size
+                sizing = _proposal_sized(sizing, _proposal_element_size(
+                    analysis, params.fea_element_size_mm, None))
         ghost = analysis.ghost if analysis.ghost is not None else preview_ghost(
             ingested.raw_mesh)
         exported = export(recon.step, recon.surface, ingested.mesh, ghost_mesh=ghost,
@@ -391,6 +394,17 @@ def _proposal_element_size(analysis: Analysis, user_size_mm: float | None,
         return float(user_size_mm)
     sizing = input_sizing if input_sizing is not None else _input_sizing(analysis, None)
     return float(sizing["sizing"]["element_size_mm"])
+
+
+def _proposal_sized(sizing: dict[str, Any], proposal_mm: float) -> dict[str, Any]:
+    """A thickness variant's ``fea_sizing`` with the proposal's tet size (the stiffness
+    check compares meshes of one size; its own walls' size is kept as ``wall_based_mm``)."""
+    own = sizing["sizing"]
+    if abs(own["element_size_mm"] - proposal_mm) <= 1e-9 * proposal_mm:
+        return sizing
+    return {**sizing, "sizing": {**own, "element_size_mm": proposal_mm,
+                                 "wall_based_mm": own["element_size_mm"],
+                                 "basis": "proposal (stiffness check like with like)"}}
 
 
 def _scale_report(section: dict[str, Any], volume_mm3: float) -> dict[str, Any]:
@@ -525,8 +539,9 @@ def medial_only(data: bytes, filename: str, params_kwargs: dict[str, Any], *,
 def compile_kernels() -> float:
     """Run the shrinking-ball MAT, the ideal-geometry region growing, the union-of-balls
     splat, the voxel rebuild of a tessellation, the point–triangle distance, the
-    compiled mesh core (weld, clean-up, bodies, edges, unique rows, volumes) and the MAT
-    remesh's edge collapse once on a small sphere; returns the seconds it took."""
+    compiled mesh core (weld, clean-up, bodies, edges, unique rows, volumes), the MAT
+    remesh's edge collapse once on a small sphere and the stiffness check's element
+    kernels on one tet; returns the seconds it took."""
     import trimesh
 
     started = time.perf_counter()
@@ -574,4 +589,11 @@ def compile_kernels() -> float:
     # the MAT remesh's sliver collapse: an edge of the sphere's is shorter than this
     collapse_short_edges(mesh, 0.5 * float(mesh.edge_lengths.max()), sharp_deg=60.0,
                          max_turn_deg=30.0)
+    from pipeline.verify.elasticity import element_energies, stiffness_matrix, tet_space
+
+    # the stiffness check's element kernels (P1 and P2) on one tet
+    for order in (1, 2):
+        space = tet_space(np.eye(4, 3)[[3, 0, 1, 2]], np.array([[0, 1, 2, 3]]), order)
+        stiffness_matrix(space, 1.0, 0.3)
+        element_energies(space, 1.0, 0.3, np.zeros((space.n_nodes, 3)))
     return time.perf_counter() - started

@@ -145,8 +145,26 @@ LOADCASE_FACING_COS: float = 0.5
 #: The design proposal's surface is decimated to this many triangles before its
 #: tet mesh for the stiffness check (the 3x up-sampled corpus cases have 100k+).
 STIFFNESS_PROPOSAL_MAX_FACES: int = 40_000
+#: ... and towards this many triangles per (element size)² of its area: 1.5 × 4 / √3, the
+#: equilateral triangles of that edge and half as many again for the surface's features
+#: (staircase steps, hole rims), which the decimation keeps.
+STIFFNESS_PROPOSAL_FACES_PER_AREA: float = 3.5
+#: ... and its edges longer than this × the element size split at their midpoints, so
+#: that they end between 0.75 and 1.5 sizes, about as long as a STEP face's mesh edges
+#: (a split at 1 size left a median of 0.56 sizes: finer than the reconstruction's).
+STIFFNESS_SURFACE_SPLIT: float = 1.5
+#: Element order of the stiffness check: straight-sided quadratic tets on the linear mesh
+#: (linear ones lock in bending: the bolt plate 10 % too stiff at two tets through 6 mm).
+STIFFNESS_ORDER: int = 2
+#: The discretisation error is estimated from a second analysis at this × the element size.
+STIFFNESS_COARSE_FACTOR: float = 1.5
+#: An FE mesh whose worst tet has a SICN below this (after gmsh's optimisers) is warned of.
+FEA_MIN_SICN_WARN: float = 0.1
+#: A surface node is held by a support when the region covers this fraction of the
+#: surface around it, weighted by its hat function (pipeline/verify/stiffness.py).
+STIFFNESS_SUPPORT_COVER: float = 0.25
 #: Relative residual of the iterative (AMG-preconditioned CG) elasticity solve.
-STIFFNESS_SOLVER_RTOL: float = 1e-9
+STIFFNESS_SOLVER_RTOL: float = 1e-6
 #: Problems with at most this many unknowns are solved directly (SuperLU).
 STIFFNESS_DIRECT_MAX_DOFS: int = 10_000
 #: glTF preview budget (issue 6: typically <= 5 MB) and the ghost's face cap.

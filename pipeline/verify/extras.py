@@ -23,17 +23,31 @@ from typing import Any
 import numpy as np
 
 from pipeline.core.mesh import Mesh
+from pipeline.core.unique import unique_ints
 from pipeline.errors import ExportFailed
 from pipeline.export.fea.mesh import FeaMesh
 from pipeline.export.fea.surface import surface_tet_mesh
-from pipeline.export.fea.tets import tet_boundary_faces
+from pipeline.export.fea.tets import skin_triangles, tet_boundary_faces
 from pipeline.export.stage import ExportResult
 from pipeline.ingest.loadcase import LoadCase
 from pipeline.kernels.blas import blas_threads
 from pipeline.progress import ProgressFn, guard, reraise_if_host
-from pipeline.tolerances import STIFFNESS_PROPOSAL_MAX_FACES
+from pipeline.tolerances import (
+    FEA_MIN_SICN_WARN,
+    STIFFNESS_COARSE_FACTOR,
+    STIFFNESS_ORDER,
+    STIFFNESS_PROPOSAL_FACES_PER_AREA,
+    STIFFNESS_PROPOSAL_MAX_FACES,
+    STIFFNESS_SURFACE_SPLIT,
+)
 from pipeline.verify.preview_check import glb_report
-from pipeline.verify.stiffness import StaticResult, StiffnessUnavailable, compare, static_analysis
+from pipeline.verify.stiffness import (
+    StaticResult,
+    StiffnessUnavailable,
+    compare,
+    static_analysis,
+    with_error_estimate,
+)
 
 __all__ = ["stiffness_check", "StiffnessCheck", "proposal_analysis", "proposal_key",
            "ProposalKey", "ProposalFE", "load_case_sha256", "energy_skin", "verify_extras",
@@ -65,8 +79,8 @@ def load_case_sha256(load_case: LoadCase) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
-def proposal_key(load_case: LoadCase, *, element_size_mm: float, order: int = 1
-                 ) -> ProposalKey:
+def proposal_key(load_case: LoadCase, *, element_size_mm: float,
+                 order: int = STIFFNESS_ORDER) -> ProposalKey:
     """The :class:`ProposalKey` of a proposal analysis with these settings."""
     return ProposalKey(float(element_size_mm), int(order), load_case_sha256(load_case))
 
@@ -93,9 +107,10 @@ class StiffnessCheck:
 
 
 def proposal_analysis(input_mesh: Mesh, load_case: LoadCase, *, element_size_mm: float,
-                      order: int = 1, on_step: ProgressFn | None = None) -> ProposalFE:
+                      order: int = STIFFNESS_ORDER, on_step: ProgressFn | None = None
+                      ) -> ProposalFE:
     """Tet mesh of the proposal ``input_mesh`` at ``element_size_mm`` and its static
-    analysis under ``load_case``.
+    analysis under ``load_case``, with its discretisation error (:func:`error_estimated`).
 
     Raises
     ------
@@ -104,18 +119,62 @@ def proposal_analysis(input_mesh: Mesh, load_case: LoadCase, *, element_size_mm:
     """
     progress = guard(on_step)
     progress("proposal tet mesh", 0.0)
-    surface = _proposal_surface(input_mesh, element_size_mm)
+    surface = proposal_surface(input_mesh, element_size_mm)
     mesh = surface_tet_mesh(surface, element_size_mm=element_size_mm,
-                            on_step=lambda _, f: progress("proposal tet mesh", 0.5 * f))
-    progress("proposal FE solve", 0.5)
+                            on_step=lambda _, f: progress("proposal tet mesh", 0.4 * f))
+    progress("proposal FE solve", 0.4)
     with blas_threads(1):
         result = static_analysis(mesh.nodes, mesh.tets, load_case, order=order)
+    progress("proposal error estimate", 0.8)
+    result = error_estimated(result, input_mesh, load_case, element_size_mm)
     return ProposalFE(proposal_key(load_case, element_size_mm=element_size_mm, order=order),
                       result, surface.n_faces, mesh.stats.get("min_sicn"))
 
 
+def error_estimated(result: StaticResult, surface: Mesh, load_case: LoadCase,
+                    element_size_mm: float) -> StaticResult:
+    """``result`` with its discretisation error (:func:`with_error_estimate`) from the same
+    ``surface`` analysed again at STIFFNESS_COARSE_FACTOR × ``element_size_mm`` (P2; linear
+    results keep no estimate). A coarse level that fails leaves the estimate out, with a
+    warning."""
+    if result.report.get("order") != 2:
+        return result
+    coarse_mm = STIFFNESS_COARSE_FACTOR * element_size_mm
+    try:
+        coarse_surface = proposal_surface(surface, coarse_mm)
+        mesh = surface_tet_mesh(coarse_surface, element_size_mm=coarse_mm)
+        with blas_threads(1):
+            coarse = static_analysis(mesh.nodes, mesh.tets, load_case, order=2)
+    except (StiffnessUnavailable, ExportFailed) as exc:
+        report = {**result.report, "discretisation_error_pct": None,
+                  "warnings": [*result.report["warnings"],
+                               f"no discretisation error estimate: the coarse level failed "
+                               f"({exc.message})"]}
+        return dataclasses.replace(result, report=report)
+    return with_error_estimate(result, coarse)
+
+
+def fea_skin(fea: FeaMesh) -> Mesh:
+    """The closed outward surface of a tet mesh (its corner nodes; unused nodes dropped)."""
+    tris = skin_triangles(fea.tets, fea.nodes)
+    used, _, inverse, _ = unique_ints(tris)
+    return Mesh(fea.nodes[used], inverse.reshape(-1, 3))
+
+
+def mesh_quality_warning(min_sicn: float | None, n_below: int | None, what: str) -> str | None:
+    """The warning for an FE mesh whose worst tet has SICN below FEA_MIN_SICN_WARN."""
+    if min_sicn is None or min_sicn >= FEA_MIN_SICN_WARN:
+        return None
+    count = "" if n_below is None else f" ({n_below} tets below {FEA_MIN_SICN_WARN})"
+    return (f"{what}: min SICN {min_sicn:.3f}{count} after gmsh's optimisers. SICN, the "
+            "signed inverse condition number of a tet, is 1 for a regular tetrahedron, near 0 "
+            "for a flat sliver and negative for an inverted one; below "
+            f"{FEA_MIN_SICN_WARN} stresses and strains next to such tets are unreliable and a "
+            "solver may refuse the mesh")
+
+
 def stiffness_check(input_mesh: Mesh, fea: FeaMesh, load_case: LoadCase, *,
-                    element_size_mm: float, order: int = 1,
+                    element_size_mm: float, order: int = STIFFNESS_ORDER,
                     proposal_load_case: LoadCase | None = None,
                     proposal_element_size_mm: float | None = None,
                     stored: ProposalFE | None = None,
@@ -142,6 +201,8 @@ def stiffness_check(input_mesh: Mesh, fea: FeaMesh, load_case: LoadCase, *,
         progress("reconstruction FE solve", 0.6)
         with blas_threads(1):
             recon = static_analysis(fea.nodes, fea.tets, load_case, order=order)
+        progress("reconstruction error estimate", 0.85)
+        recon = error_estimated(recon, fea_skin(fea), load_case, element_size_mm)
     except (StiffnessUnavailable, ExportFailed) as exc:
         return StiffnessCheck(_failed(exc.message))
     except Exception as exc:  # solver/mesher surprises must not fail a finished job
@@ -149,6 +210,12 @@ def stiffness_check(input_mesh: Mesh, fea: FeaMesh, load_case: LoadCase, *,
         return StiffnessCheck(_failed(f"{type(exc).__name__}: {str(exc)[:300]}"))
     result = compare(proposal.result, recon, load_case)
     result["status"] = "ok"
+    result["like_with_like"] = {
+        "element_size_mm": {"proposal": key.element_size_mm, "reconstruction": element_size_mm},
+        "same_element_size": bool(abs(key.element_size_mm - element_size_mm)
+                                  <= 0.01 * element_size_mm),
+        "order": order, "elements": "straight-sided quadratic tetrahedra (10 nodes)"
+        if order == 2 else "linear tetrahedra"}
     side = result["proposal"]
     side["mesh"]["surface_faces"] = proposal.surface_faces
     side["mesh"]["min_sicn"] = proposal.min_sicn
@@ -159,34 +226,57 @@ def stiffness_check(input_mesh: Mesh, fea: FeaMesh, load_case: LoadCase, *,
     result["warnings"] = [f"stiffness ({name}): {w}" for name, r in
                           (("proposal", proposal.result), ("reconstruction", recon))
                           for w in r.report["warnings"]]
+    if not result["like_with_like"]["same_element_size"]:
+        result["warnings"].append(
+            f"stiffness: the proposal was analysed at {key.element_size_mm:.3g} mm tets and "
+            f"the reconstruction at {element_size_mm:.3g} mm")
+    sicn = mesh_quality_warning(proposal.min_sicn, None, "stiffness proposal tet mesh")
+    if sicn is not None:
+        result["warnings"].append(sicn)
     return StiffnessCheck(result, recon, proposal)
 
 
-def _proposal_surface(mesh: Mesh, element_size_mm: float) -> Mesh:
-    """The proposal's surface at about the FE size: decimated if huge, and its long
-    edges split at their midpoints (exact for the facets, so the shape is unchanged)
-    so that the tets at the surface are as fine as the reconstruction's."""
+def proposal_surface(mesh: Mesh, element_size_mm: float) -> Mesh:
+    """The proposal's surface at about the FE size, so that its tets are as fine as the
+    reconstruction's: quadric-decimated towards the triangles a surface of that edge length
+    needs (STIFFNESS_PROPOSAL_FACES_PER_AREA; never more than the input has, at most
+    STIFFNESS_PROPOSAL_MAX_FACES), then its edges longer than STIFFNESS_SURFACE_SPLIT ×
+    the size split at their midpoints (exact for the facets). The decimation merges
+    coplanar facets first, which leaves a voxel staircase as it was (the bolt plate's
+    90,048 triangles to 9,848: area and volume within 1e-6); a smooth surface moves by
+    about what a mesh of that size would."""
     import math
 
     import pymeshlab
 
     from pipeline.core.meshops import decimate, from_meshset, to_meshset
 
-    if mesh.n_faces > STIFFNESS_PROPOSAL_MAX_FACES:
-        mesh = decimate(mesh, STIFFNESS_PROPOSAL_MAX_FACES)
+    target = int(min(STIFFNESS_PROPOSAL_MAX_FACES,
+                     STIFFNESS_PROPOSAL_FACES_PER_AREA * mesh.area_mm2 / element_size_mm**2))
+    if mesh.n_faces > max(target, 100):
+        mesh = decimate(mesh, max(target, 100))
     longest = float(mesh.edge_lengths.max())
-    if longest <= 2.0 * element_size_mm:
+    split_mm = STIFFNESS_SURFACE_SPLIT * element_size_mm
+    if longest <= split_mm:
         return mesh
     ms = to_meshset(mesh)
     ms.meshing_surface_subdivision_midpoint(
-        iterations=min(10, math.ceil(math.log2(longest / element_size_mm)) + 1),
-        threshold=pymeshlab.PureValue(element_size_mm))
+        iterations=min(10, math.ceil(math.log2(longest / split_mm)) + 1),
+        threshold=pymeshlab.PureValue(split_mm))
     return from_meshset(ms)
 
 
 def _failed(reason: str) -> dict[str, Any]:
     return {"status": "failed", "reason": reason,
             "warnings": [f"stiffness check not available: {reason}"]}
+
+
+def _tets_below(histogram: dict[str, list] | None, threshold: float) -> int | None:
+    """Tets in the SICN histogram's bins that end at or below ``threshold`` (None without)."""
+    if not histogram:
+        return None
+    edges, counts = histogram["edges"], histogram["counts"]
+    return int(sum(c for c, hi in zip(counts, edges[1:], strict=True) if hi <= threshold + 1e-9))
 
 
 def energy_skin(result: StaticResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -231,6 +321,12 @@ def verify_extras(input_mesh: Mesh, exported: ExportResult, load_case: LoadCase 
     quality["groups"] = exported.fea_groups
     glb_info = glb_report(exported.artifacts["preview.glb"])
     warnings = list(sizing["sizing"].get("warnings", []))
+    n_below = _tets_below(stats.get("sicn_histogram"), FEA_MIN_SICN_WARN)
+    quality["n_below_min_sicn"] = n_below
+    sicn_warning = mesh_quality_warning(stats.get("min_sicn"), n_below, "FEA mesh")
+    quality["warning"] = sicn_warning
+    if sicn_warning is not None:
+        warnings.append(sicn_warning)
     if not glb_info["valid"] or not glb_info["within_budget"]:
         warnings.append(f"preview.glb: {glb_info['bytes']} bytes, valid={glb_info['valid']} "
                         f"{'; '.join(glb_info['errors'])}")

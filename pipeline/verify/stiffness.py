@@ -20,6 +20,7 @@ not installed).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -30,9 +31,12 @@ from pipeline.core.unique import unique_ints
 from pipeline.errors import PipelineError
 from pipeline.export.fea.tets import tet_boundary_faces
 from pipeline.ingest.loadcase import LoadCase, Region
-from pipeline.tolerances import STIFFNESS_DIRECT_MAX_DOFS, STIFFNESS_SOLVER_RTOL
+from pipeline.tolerances import STIFFNESS_SUPPORT_COVER
+from pipeline.verify.elasticity import TetSpace, element_energies, stiffness_matrix, tet_space
+from pipeline.verify.solver import SolveFailed, solve_linear, solve_quadratic
 
-__all__ = ["StaticResult", "StiffnessUnavailable", "static_analysis", "compare", "N_MM_TO_J"]
+__all__ = ["StaticResult", "StiffnessUnavailable", "static_analysis", "compare",
+           "with_error_estimate", "ratio_uncertainty", "N_MM_TO_J"]
 
 N_MM_TO_J = 1e-3
 
@@ -64,13 +68,15 @@ class StaticResult:
 
 
 def static_analysis(nodes: np.ndarray, tets: np.ndarray, load_case: LoadCase, *,
-                    order: int = 1) -> StaticResult:
+                    order: int = 2) -> StaticResult:
     """Solve K u = f for each load set of ``load_case`` on a tetrahedral mesh.
 
     Parameters
     ----------
     nodes : (n, 3) float, mm. tets : (k, 4) or (k, 10) int (only corners are used).
-    order : 1 (P1) or 2 (P2) Lagrange elements on the corner mesh.
+    order : 1 (P1) or 2 (P2, straight-sided) Lagrange elements on the corner mesh. With
+        order 2 the P1 problem on the same mesh is solved too (it is the preconditioner's
+        coarse level) and :func:`discretisation_error` estimates the P2 energy's error.
 
     Raises
     ------
@@ -90,46 +96,104 @@ def static_analysis(nodes: np.ndarray, tets: np.ndarray, load_case: LoadCase, *,
                         "stiffness analysis")
     nodes, tets, fixed = _subset(nodes, tets[keep], fixed)
     tris, _ = tet_boundary_faces(tets)
-    forces, load_info = _load_vectors(nodes, tris, load_case, warnings)
-    u_sets, basis, solver = _solve(nodes, tets, fixed, forces, load_case, order)
-    energies, density = _energies(basis, u_sets, forces, load_case, tets, nodes)
-    report = {"order": order, "n_nodes": int(len(nodes)), "n_tets": int(len(tets)),
-              "n_dofs": int(basis.N), "n_fixed_nodes": int(fixed.sum()),
-              "loads": load_info, "solver": solver, "warnings": warnings,
-              "seconds": time.perf_counter() - t0}
-    return StaticResult(tuple(energies), float(_tet_volumes(nodes, tets).sum()), nodes, tets,
-                        density, report)
+    space = tet_space(nodes, tets, order)
+    free = ~_fixed_nodes(space, fixed)
+    weights, load_info = _load_weights(space, tris, load_case, warnings)
+    forces = [_nodal_forces(w, ls, space.n_nodes)
+              for w, ls in zip(weights, load_case.load_sets, strict=True)]
+    mat = load_case.material
+    t1 = time.perf_counter()
+    a = stiffness_matrix(space, mat.E_MPa, mat.nu, keep=free)
+    assembly_s = time.perf_counter() - t1
+    rhs = [f[free].ravel() for f in forces]
+    try:
+        if order == 2:
+            xs, solver = solve_quadratic(a, _interpolation(space, free, fixed), rhs,
+                                         nodes[~fixed])
+        else:
+            xs, solver = solve_linear(a, rhs, space.points[free])
+    except SolveFailed as exc:
+        raise StiffnessUnavailable(str(exc)) from None
+    energies = [0.5 * float(b @ x) * N_MM_TO_J for b, x in zip(rhs, xs, strict=True)]
+    density = _energy_density(space, free, xs, mat.E_MPa, mat.nu)
+    volume = float(_tet_volumes(nodes, tets).sum())
+    report: dict[str, Any] = {
+        "order": order, "n_nodes": int(len(nodes)), "n_tets": int(len(tets)),
+        "n_dofs": int(3 * space.n_nodes), "n_fixed_nodes": int(fixed.sum()),
+        "element_size_mm": float((volume / max(len(tets), 1) * 6 * np.sqrt(2)) ** (1 / 3)),
+        "loads": load_info, "solver": solver, "assembly_seconds": assembly_s,
+        "warnings": warnings}
+    report["seconds"] = time.perf_counter() - t0
+    return StaticResult(tuple(energies), volume, nodes, tets, density, report)
 
 
 def compare(proposal: StaticResult, reconstruction: StaticResult,
             load_case: LoadCase) -> dict[str, Any]:
-    """report.json["stiffness"]: energies, volumes and reconstruction / proposal ratios."""
+    """report.json["stiffness"]: energies, volumes, reconstruction / proposal ratios and
+    the ratios' uncertainty from the two analyses' discretisation errors.
+
+    ``discretisation_error_pct`` is the larger of the two estimates; the ratio's
+    uncertainty adds the two relative errors (a bound, not a standard deviation: each
+    estimate is one-sided and the two meshes differ); ``differs`` says whether
+    ``|energy_ratio − 1|`` exceeds it, and ``verdict`` says so in words.
+    """
     def side(r: StaticResult) -> dict[str, Any]:
         return {"strain_energy_J": r.total_strain_energy_J, "volume_mm3": r.volume_mm3,
                 "energy_volume_J_mm3": r.total_strain_energy_J * r.volume_mm3,
                 "per_load_set_J": dict(zip(names, r.strain_energy_J, strict=True)),
-                "mesh": {k: r.report[k] for k in ("order", "n_nodes", "n_tets", "n_fixed_nodes")},
+                "mesh": {k: r.report.get(k) for k in ("order", "n_nodes", "n_tets",
+                                                      "n_fixed_nodes", "element_size_mm")},
+                "discretisation_error_pct": r.report.get("discretisation_error_pct"),
+                "linear_strain_energy_J": r.report.get("linear_strain_energy_J"),
                 "loads": r.report["loads"], "solver": r.report["solver"],
+                "assembly_seconds": r.report.get("assembly_seconds"),
                 "seconds": r.report["seconds"]}
 
     names = [s.name for s in load_case.load_sets]
     u_p, u_r = proposal.total_strain_energy_J, reconstruction.total_strain_energy_J
     ratio = u_r / u_p if u_p > 0 else None
-    return {
+    volume_ratio = reconstruction.volume_mm3 / proposal.volume_mm3
+    errors = [r.report.get("discretisation_error_pct") for r in (proposal, reconstruction)]
+    known: list[float] | None = [float(e) for e in errors if e is not None]
+    if known is not None and len(known) < 2:
+        known = None
+    out: dict[str, Any] = {
         "load_case": load_case.to_dict(),
         "proposal": side(proposal),
         "reconstruction": side(reconstruction),
         "energy_ratio": ratio,
-        "volume_ratio": reconstruction.volume_mm3 / proposal.volume_mm3,
-        "energy_volume_ratio": None if ratio is None
-        else ratio * reconstruction.volume_mm3 / proposal.volume_mm3,
+        "volume_ratio": volume_ratio,
+        "energy_volume_ratio": None if ratio is None else ratio * volume_ratio,
         "per_load_set_energy_ratio": {
             n: (r / p if p > 0 else None)
             for n, p, r in zip(names, proposal.strain_energy_J, reconstruction.strain_energy_J,
                                strict=True)},
+        "discretisation_error_pct": None if known is None else max(known),
         "units": "strain energy U = 1/2 f.u in J (mm, N, MPa -> N.mm = 1e-3 J); "
                  "several load sets: U summed (mean compliance)",
     }
+    out.update(ratio_uncertainty(ratio, volume_ratio, known))
+    return out
+
+
+def ratio_uncertainty(ratio: float | None, volume_ratio: float,
+                      errors_pct: list[float] | None) -> dict[str, Any]:
+    """``energy_ratio_uncertainty`` (absolute, on the ratio), the same for the
+    energy × volume ratio, ``differs`` (|ratio − 1| > uncertainty) and a ``verdict``."""
+    if ratio is None or errors_pct is None:
+        return {"energy_ratio_uncertainty": None, "energy_volume_ratio_uncertainty": None,
+                "differs": None, "verdict": "no error estimate (linear elements)"}
+    rel = sum(errors_pct) / 100.0
+    unc = ratio * rel
+    differs = abs(ratio - 1.0) > unc
+    word = "stiffer" if ratio < 1 else "more compliant"
+    verdict = (f"energy ratio {ratio:.3f} ± {unc:.3f}: the reconstruction is {word} than the "
+               "proposal by more than the analyses' discretisation error" if differs else
+               f"energy ratio {ratio:.3f} ± {unc:.3f}: within the analyses' discretisation "
+               "error of the proposal's")
+    return {"energy_ratio_uncertainty": unc,
+            "energy_volume_ratio_uncertainty": unc * volume_ratio,
+            "differs": bool(differs), "verdict": verdict}
 
 
 def _corner_mesh(nodes: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -159,22 +223,6 @@ def _tri_geometry(nodes: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np.n
     return area, normal
 
 
-def _region_area_weights(nodes: np.ndarray, tris: np.ndarray, region: Region) -> np.ndarray:
-    """(n,) lumped surface area (mm²) of each node inside ``region``."""
-    area, normal = _tri_geometry(nodes, tris)
-    area = np.where(region.faces_toward(normal), area, 0.0)
-    weights = np.zeros(len(nodes))
-    np.add.at(weights, tris.ravel(), np.repeat(area / 3.0, 3))
-    return np.where(region.contains(nodes), weights, 0.0)
-
-
-def _support_nodes(nodes: np.ndarray, tris: np.ndarray, load_case: LoadCase) -> np.ndarray:
-    fixed = np.zeros(len(nodes), dtype=bool)
-    for s in load_case.supports:
-        fixed |= _region_area_weights(nodes, tris, s.region) > 0
-    return fixed
-
-
 def _supported_components(nodes: np.ndarray, tets: np.ndarray,
                           fixed: np.ndarray) -> tuple[np.ndarray, int]:
     """(k,) bool tets of bodies with a fixed node, and how many bodies were dropped."""
@@ -197,139 +245,178 @@ def _subset(nodes: np.ndarray, tets: np.ndarray,
     return nodes[used], inv.reshape(-1, 4), fixed[used]
 
 
-def _load_vectors(nodes: np.ndarray, tris: np.ndarray, load_case: LoadCase,
-                  warnings: list[str]) -> tuple[list[np.ndarray], list[dict[str, Any]]]:
-    """Per load set, (n, 3) nodal forces (N); and per load what it reached."""
+
+def _facing(nodes: np.ndarray, tris: np.ndarray, region: Region) -> tuple[np.ndarray, np.ndarray]:
+    """(area of each boundary triangle, whether it faces the region's direction)."""
+    area, normal = _tri_geometry(nodes, tris)
+    return area, np.asarray(region.faces_toward(normal), bool)
+
+
+#: sub-triangles per edge of a boundary triangle where its coverage by a region is sampled
+_COVER_SPLIT = 4
+#: barycentric centroids of the _COVER_SPLIT² sub-triangles, (s, 3)
+_COVER_POINTS = np.array(
+    [[(i + 1 / 3) / _COVER_SPLIT, (j + 1 / 3) / _COVER_SPLIT, 1 - (i + j + 2 / 3) / _COVER_SPLIT]
+     for i in range(_COVER_SPLIT) for j in range(_COVER_SPLIT - i)]
+    + [[(i + 2 / 3) / _COVER_SPLIT, (j + 2 / 3) / _COVER_SPLIT,
+        1 - (i + j + 4 / 3) / _COVER_SPLIT]
+       for i in range(_COVER_SPLIT - 1) for j in range(_COVER_SPLIT - 1 - i)])
+
+
+def _covered(nodes: np.ndarray, tris: np.ndarray, region: Region) -> np.ndarray:
+    """(m, s) bool: which of each boundary triangle's sample points (_COVER_POINTS, equal
+    areas) lie in ``region``: the part of a triangle the region covers, whatever the mesh."""
+    corners = nodes[tris]  # (m, 3, 3)
+    pts = np.einsum("sc,mcd->msd", _COVER_POINTS, corners)
+    return region_contains(region, pts.reshape(-1, 3)).reshape(len(tris), -1)
+
+
+def _support_nodes(nodes: np.ndarray, tris: np.ndarray, load_case: LoadCase) -> np.ndarray:
+    """(n,) bool: the surface nodes a support holds.
+
+    A node is held when it lies in the support's region, or when the region covers at
+    least STIFFNESS_SUPPORT_COVER of the surface around it, weighted by the node's hat
+    function (facing triangles only). Holding only the nodes inside ends the held zone
+    at the last node inside, on average half an element inside the region's edge: a
+    coarser mesh is then clamped less and is softer (the bolt plate: +1 % at 2 mm tets
+    against 1.2 mm). The cover holds the nodes up to about half an element outside too,
+    so that the held zone ends where the region does on average, on any mesh.
+    """
+    fixed = np.zeros(len(nodes), dtype=bool)
+    hat = _COVER_POINTS  # P1 shape functions at the sample points
+    for s in load_case.supports:
+        area, facing = _facing(nodes, tris, s.region)
+        area = np.where(facing, area, 0.0)
+        inside = _covered(nodes, tris, s.region).astype(float)
+        around, held = np.zeros(len(nodes)), np.zeros(len(nodes))
+        np.add.at(around, tris.ravel(), np.repeat(area / 3.0, 3))
+        np.add.at(held, tris.ravel(), ((inside @ hat) * (area / len(hat))[:, None]).ravel())
+        inside = region_contains(s.region, nodes)
+        fixed |= (around > 0) & (inside | (held >= STIFFNESS_SUPPORT_COVER * around))
+    return fixed
+
+
+def region_contains(region: Region, points: np.ndarray) -> np.ndarray:
+    return np.asarray(region.contains(points), bool)
+
+
+def _fixed_nodes(space: TetSpace, fixed: np.ndarray) -> np.ndarray:
+    """(p,) bool over the space's nodes: the fixed corners and, for P2, the midpoints of
+    edges whose two ends are fixed (the P1 field is zero there too)."""
+    out = np.zeros(space.n_nodes, dtype=bool)
+    out[:space.n_corner_nodes] = fixed
+    if space.order == 2:
+        ends = space.edge_ends
+        out[space.n_corner_nodes:] = fixed[ends[:, 0]] & fixed[ends[:, 1]]
+    return out
+
+
+def _load_weights(space: TetSpace, tris: np.ndarray, load_case: LoadCase,
+                  warnings: list[str]) -> tuple[list[list[np.ndarray]], list[dict[str, Any]]]:
+    """Per load set, per load: (p,) weights of the space's nodes (sum: the loaded area, mm²).
+
+    The load is a uniform traction on the part of the surface (triangles facing the
+    load's direction) inside its region; the weights are its consistent nodal values
+    ``∫ Na dA`` over that part: exact on triangles the region covers whole (P1: a third
+    of the area on each corner; P2: a third on each edge midpoint, none on the corners),
+    by the sample points on the triangles it covers in part. The same rule on any mesh.
+    """
+    nodes = space.points[:space.n_corner_nodes]
+    lam = _COVER_POINTS  # (s, 3) barycentric
+    if space.order == 2:
+        shape = np.hstack([lam * (2 * lam - 1), 4 * lam[:, [0, 1, 2]] * lam[:, [1, 2, 0]]])
+    else:
+        shape = lam
     out, info = [], []
     for ls in load_case.load_sets:
-        f = np.zeros((len(nodes), 3))
+        per_set = []
         for k, load in enumerate(ls.loads):
-            w = _region_area_weights(nodes, tris, load.region)
-            entry = {"load_set": ls.name, "load": k, "n_nodes": int((w > 0).sum()),
-                     "area_mm2": float(w.sum())}
-            info.append(entry)
+            area, facing = _facing(nodes, tris, load.region)
+            inside = _covered(nodes, tris, load.region) & facing[:, None]
+            whole, part = inside.all(axis=1), inside.any(axis=1) & ~inside.all(axis=1)
+            w = np.zeros(space.n_nodes)
+            tri_nodes = tris
+            if space.order == 2:
+                mids = space.midpoint_nodes(tris[:, [[0, 1], [1, 2], [2, 0]]])
+                tri_nodes = np.hstack([tris, mids])  # corners, then edges 01, 12, 20
+                np.add.at(w, mids[whole].ravel(), np.repeat(area[whole] / 3.0, 3))
+            else:
+                np.add.at(w, tris[whole].ravel(), np.repeat(area[whole] / 3.0, 3))
+            share = (inside[part].astype(float) @ shape) * (area[part] / len(lam))[:, None]
+            np.add.at(w, tri_nodes[part].ravel(), share.ravel())
+            info.append({"load_set": ls.name, "load": k, "n_nodes": int((w != 0).sum()),
+                         "area_mm2": float(w.sum())})
             if w.sum() <= 0:
                 warnings.append(f"{ls.name} load {k}: no surface of the mesh lies in its region; "
                                 "that force is missing from the analysis")
-                continue
-            f += np.outer(w / w.sum(), load.force_N)
-        out.append(f)
+            per_set.append(w)
+        out.append(per_set)
     return out, info
 
 
-def _solve(nodes: np.ndarray, tets: np.ndarray, fixed: np.ndarray, forces: list[np.ndarray],
-           load_case: LoadCase, order: int) -> tuple[list[np.ndarray], Any, dict[str, Any]]:
-    from skfem import Basis, ElementTetP1, ElementTetP2, ElementVector, MeshTet, asm
-    from skfem.models.elasticity import lame_parameters, linear_elasticity
-
-    mesh = MeshTet(np.ascontiguousarray(nodes.T), np.ascontiguousarray(tets.T))
-    element = ElementVector(ElementTetP2() if order == 2 else ElementTetP1())
-    basis = Basis(mesh, element, intorder=2 if order == 2 else 1)
-    mat = load_case.material
-    stiffness = asm(linear_elasticity(*lame_parameters(mat.E_MPa, mat.nu)), basis)
-    fixed_dofs = _fixed_dofs(basis, mesh, fixed)
-    free = np.setdiff1d(np.arange(basis.N), fixed_dofs)
-    a = stiffness[free][:, free].tocsr()
-    rhs = [_global_load(basis, f)[free] for f in forces]
-    solutions, info = _linear_solve(a, rhs, basis, free)
-    u_sets = []
-    for x in solutions:
-        u = np.zeros(basis.N)
-        u[free] = x
-        u_sets.append(u)
-    return u_sets, basis, info
-
-
-def _fixed_dofs(basis: Any, mesh: Any, fixed: np.ndarray) -> np.ndarray:
-    dofs = [basis.nodal_dofs[:, fixed].ravel()]
-    if basis.edge_dofs.size:  # P2: an edge between two fixed nodes is fixed too
-        edges = mesh.edges
-        both = fixed[edges[0]] & fixed[edges[1]]
-        dofs.append(basis.edge_dofs[:, both].ravel())
-    return unique_ints(np.concatenate(dofs))[0]
-
-
-def _global_load(basis: Any, f_nodes: np.ndarray) -> np.ndarray:
-    f = np.zeros(basis.N)
-    for c in range(3):
-        f[basis.nodal_dofs[c]] = f_nodes[:, c]
+def _nodal_forces(weights: list[np.ndarray], load_set: Any, n_nodes: int) -> np.ndarray:
+    """(p, 3) nodal forces (N) of one load set: each load's total force spread by weight."""
+    f = np.zeros((n_nodes, 3))
+    for w, load in zip(weights, load_set.loads, strict=True):
+        if w.sum() > 0:
+            f += np.outer(w / w.sum(), load.force_N)
     return f
 
 
-def _linear_solve(a: Any, rhs: list[np.ndarray], basis: Any,
-                  free: np.ndarray) -> tuple[list[np.ndarray], dict[str, Any]]:
-    import scipy.sparse.linalg as spla
+def _interpolation(space: TetSpace, free: np.ndarray, fixed: np.ndarray) -> Any:
+    """(3 free P2 nodes × 3 free corners) CSR: P1 corner displacements → every P2 node."""
+    from scipy.sparse import csr_matrix, identity, kron
 
-    t0 = time.perf_counter()
-    amg: Any = _amg(a, basis, free) if a.shape[0] > STIFFNESS_DIRECT_MAX_DOFS else None
-    xs, iterations = [], []
-    for b in rhs if amg is not None else []:
-        residuals: list[float] = []
-        try:
-            x = amg.solve(b, tol=STIFFNESS_SOLVER_RTOL, accel="cg", maxiter=2000,
-                          residuals=residuals)
-        except RuntimeError:  # the coarsest level's LU found it singular
-            break
-        if not np.all(np.isfinite(x)) or residuals[-1] > 1e3 * STIFFNESS_SOLVER_RTOL * max(
-                residuals[0], 1e-300):
-            break  # ill-conditioned (slivers, a nearly free body): try the direct solver
-        xs.append(x)
-        iterations.append(len(residuals) - 1)
-    if amg is not None and len(xs) == len(rhs):
-        return xs, {"method": "pyamg-sa-cg", "iterations": iterations,
-                    "seconds": time.perf_counter() - t0}
-    try:
-        lu = spla.splu(a.tocsc(), permc_spec="MMD_AT_PLUS_A")
-    except RuntimeError as exc:  # "Factor is exactly singular": a mechanism
-        raise StiffnessUnavailable(f"The stiffness matrix is singular ({exc}); "
-                                   "a body is not held by the supports.") from None
-    xs = [lu.solve(b) for b in rhs]
-    if not all(np.all(np.isfinite(x)) for x in xs):
-        raise StiffnessUnavailable("The direct solve gave non-finite displacements.")
-    method = "superlu" if amg is None else "superlu (pyamg-sa-cg did not converge)"
-    return xs, {"method": method, "seconds": time.perf_counter() - t0}
+    n = space.n_corner_nodes
+    new2 = np.cumsum(free) - 1
+    new1 = np.cumsum(~fixed) - 1
+    corner = np.flatnonzero(free[:n])
+    rows, cols, vals = [new2[corner]], [new1[corner]], [np.ones(len(corner))]
+    ends = space.edge_ends
+    for side in (0, 1):
+        mid = np.flatnonzero(free[n:] & ~fixed[ends[:, side]])
+        rows.append(new2[n + mid])
+        cols.append(new1[ends[mid, side]])
+        vals.append(np.full(len(mid), 0.5))
+    nodal = csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                       shape=(int(free.sum()), int((~fixed).sum())))
+    return kron(nodal, identity(3), format="csr")
 
 
-def _amg(a: Any, basis: Any, free: np.ndarray) -> Any:
-    try:
-        import pyamg
-    except ImportError:
-        return None
-    comp = np.zeros(basis.N, dtype=np.int64)
-    for c in range(3):
-        comp[basis.nodal_dofs[c]] = c
-        if basis.edge_dofs.size:
-            comp[basis.edge_dofs[c]] = c
-    x = basis.doflocs.T  # (N, 3) position of each dof
-    modes = np.zeros((basis.N, 6))
-    modes[np.arange(basis.N), comp] = 1.0
-    for k, (i, j) in enumerate(((0, 1), (1, 2), (2, 0))):  # rotations about z, x, y
-        modes[comp == i, 3 + k] = -x[comp == i, j]
-        modes[comp == j, 3 + k] = x[comp == j, i]
-    # The coarsest level is solved by sparse LU, not pyamg's default dense pseudo-inverse:
-    # coarsening stalled at 2442 unknowns on the knuckle, whose SVD took 10 s of a 15 s
-    # solve (the LU: well under 1 s; same energies to 1e-14).
-    return pyamg.smoothed_aggregation_solver(a, B=modes[free], max_coarse=500,
-                                             coarse_solver="splu")
+def _energy_density(space: TetSpace, free: np.ndarray, xs: list[np.ndarray], e_mpa: float,
+                    nu: float) -> np.ndarray:
+    """(k,) strain-energy density (MPa) of each tet, summed over the load sets."""
+    total = np.zeros(len(space.corners))
+    for x in xs:
+        u = np.zeros((space.n_nodes, 3))
+        u[free] = x.reshape(-1, 3)
+        total += element_energies(space, e_mpa, nu, u)
+    return total / np.maximum(_tet_volumes(space.points, space.corners), 1e-300)
 
 
-def _energies(basis: Any, u_sets: list[np.ndarray], forces: list[np.ndarray],
-              load_case: LoadCase, tets: np.ndarray,
-              nodes: np.ndarray) -> tuple[list[float], np.ndarray]:
-    from skfem import Functional
-    from skfem.helpers import ddot, sym_grad
-    from skfem.models.elasticity import lame_parameters, linear_stress
+def with_error_estimate(fine: StaticResult, coarse: StaticResult) -> StaticResult:
+    """``fine`` with its discretisation error estimated from ``coarse``, the same body
+    meshed about STIFFNESS_COARSE_FACTOR times coarser (report: ``discretisation_error_pct``
+    and ``coarse``).
 
-    mat = load_case.material
-    stress = linear_stress(*lame_parameters(mat.E_MPa, mat.nu))
-
-    @Functional
-    def density(w: Any) -> Any:
-        eps = sym_grad(w["u"])
-        return 0.5 * ddot(stress(eps), eps)
-
-    energies, per_tet = [], np.zeros(len(tets))
-    for u, f in zip(u_sets, forces, strict=True):
-        energies.append(0.5 * float(_global_load(basis, f) @ u) * N_MM_TO_J)
-        per_tet += density.elemental(basis, u=basis.interpolate(u))
-    return energies, per_tet / np.maximum(_tet_volumes(nodes, tets), 1e-300)
+    Richardson extrapolation in the element size h: with ``U(h) = U* + C h^p``, the
+    error of the fine energy is ``|U_h − U_H| / ((H / h)^p − 1)``, H and h measured as the
+    meshes' mean tet edge (``element_size_mm``). p = 1: the errors that remain with
+    quadratic elements are where the support and the load regions end between nodes
+    and at the clamped edges' singular stresses, both first order in h; a smooth
+    solution (p = 4 for the energy of P2) would make the estimate smaller, so p = 1 is
+    the cautious choice. Meshes whose sizes differ by less than 20 % give no estimate.
+    """
+    h, big_h = fine.report["element_size_mm"], coarse.report["element_size_mm"]
+    u_h, u_big = fine.total_strain_energy_J, coarse.total_strain_energy_J
+    report = dict(fine.report)
+    report["coarse"] = {"strain_energy_J": u_big, "element_size_mm": big_h,
+                        "n_tets": coarse.report["n_tets"], "seconds": coarse.report["seconds"]}
+    ratio = big_h / h
+    if ratio < 1.2 or u_h <= 0:
+        report["discretisation_error_pct"] = None
+        report["warnings"] = [*report["warnings"], "no discretisation error estimate: the "
+                              f"coarse mesh is only {ratio:.2f} x the fine one's size"]
+    else:
+        report["discretisation_error_pct"] = 100.0 * abs(u_h - u_big) / (ratio - 1.0) / u_h
+    return dataclasses.replace(fine, report=report)

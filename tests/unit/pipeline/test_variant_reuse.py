@@ -1,5 +1,5 @@
 """A variant reuses what its first job computed from the input alone: the proposal's FE
-analysis (same key: the input's tet size, order 1, the parent's load case), the preview
+analysis (same key: the input's tet size, order 2, the parent's load case), the preview
 ghost and the input's tet sizing; another key recomputes the proposal; the variant's
 artifacts are all there and valid."""
 

@@ -51,7 +51,7 @@ def test_the_first_check_computes_and_returns_the_proposal(first) -> None:
     assert side["reused"] is False and "stored_key" not in side
     assert isinstance(first.proposal, ProposalFE)
     assert side["key"] == first.proposal.key.as_dict() == {
-        "element_size_mm": ELEMENT_MM, "order": 1, "load_case_sha256": load_case_sha256(_case())}
+        "element_size_mm": ELEMENT_MM, "order": 2, "load_case_sha256": load_case_sha256(_case())}
     assert side["strain_energy_J"] > 0 and side["mesh"]["n_tets"] > 0
 
 
@@ -62,7 +62,7 @@ def test_the_same_key_reuses_the_stored_proposal_bit_for_bit(first, proposal_mes
     def no_mesh(*args, **kwargs):
         raise AssertionError("the proposal was meshed again")
 
-    monkeypatch.setattr(extras, "surface_tet_mesh", no_mesh)
+    monkeypatch.setattr(extras, "proposal_analysis", no_mesh)
     again = stiffness_check(proposal_mesh, recon_fea, _case(), element_size_mm=ELEMENT_MM,
                             stored=first.proposal)
     side, before = again.report["proposal"], first.report["proposal"]
@@ -76,7 +76,7 @@ def test_the_same_key_reuses_the_stored_proposal_bit_for_bit(first, proposal_mes
 @pytest.mark.parametrize("change", ["element_size", "order", "load_case"])
 def test_a_different_key_recomputes(first, proposal_mesh, recon_fea, change) -> None:
     options = {"element_size": {"proposal_element_size_mm": 4.0},
-               "order": {"order": 2},
+               "order": {"order": 1},
                "load_case": {"proposal_load_case": _case(-150.0)}}[change]
     check = stiffness_check(proposal_mesh, recon_fea, _case(), element_size_mm=ELEMENT_MM,
                             stored=first.proposal, **options)
@@ -93,6 +93,6 @@ def test_the_load_case_digest_sees_regions_and_forces() -> None:
     assert load_case_sha256(case) == load_case_sha256(_case())
     assert load_case_sha256(case.widened(0.5)) != load_case_sha256(case)
     assert load_case_sha256(_case(-100.5)) != load_case_sha256(case)
-    key = proposal_key(case, element_size_mm=2, order=1)
+    key = proposal_key(case, element_size_mm=2, order=2)
     assert isinstance(key.element_size_mm, float) and key == proposal_key(
         _case(), element_size_mm=2.0)

@@ -3,8 +3,10 @@
 Cantilever 100 x 10 x 10 mm (L/h = 10), E 70 GPa, nu 0.3, clamped at x = 0 and
 a 100 N tip load spread over the x = L face. Timoshenko beam theory:
 U = P²L³/(6EI) + P²L/(2κGA) with κ = 5/6; the shear term is 0.78 % of the total
-at this slenderness, so it is included rather than neglected. P2 tetrahedra on
-a coarse structured mesh (24 x 3 x 3 cells) land within ~1 % of it.
+at this slenderness, so it is included rather than neglected. The check's own path
+(:func:`static_analysis` with its default straight-sided P2 tetrahedra, supports and
+loads by its surface rules) on a coarse structured mesh (24 x 3 x 3 cells) lands within
+1 % of it; linear tetrahedra on the same mesh lock (far too stiff).
 """
 
 from __future__ import annotations
@@ -44,12 +46,14 @@ def timoshenko_energy_j():
     return (bending + shear) * 1e-3
 
 
-def test_cantilever_strain_energy_within_5_percent_of_beam_theory():
+def test_cantilever_strain_energy_within_1_percent_of_beam_theory():
     nodes, tets = beam_mesh()
-    result = static_analysis(nodes, tets, cantilever_case(), order=2)
+    result = static_analysis(nodes, tets, cantilever_case())
     expected = timoshenko_energy_j()
-    assert result.total_strain_energy_J == pytest.approx(expected, rel=0.05)
-    assert abs(result.total_strain_energy_J / expected - 1) < 0.02  # observed ~0.9 %
+    assert result.report["order"] == 2
+    assert result.total_strain_energy_J == pytest.approx(expected, rel=0.01)
+    linear = static_analysis(nodes, tets, cantilever_case(), order=1)
+    assert linear.total_strain_energy_J < 0.9 * expected  # P1 locks in bending
     assert result.volume_mm3 == pytest.approx(L * B * H)
     assert result.energy_density_mpa.shape == (len(tets),)
     # the element energies add up to the external work: sum(w_e V_e) = 1/2 f.u
