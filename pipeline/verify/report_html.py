@@ -171,7 +171,11 @@ def _stiffness_section(r: dict[str, Any]) -> str:
             ("Energy ratio (reconstruction / proposal)", _with_error(st, "energy_ratio")),
             ("Energy × volume ratio", _with_error(st, "energy_volume_ratio"))]
     if st.get("discretisation_error_pct") is not None:
-        rows.append(("Discretisation error", f"{fmt_number(st['discretisation_error_pct'])} %"))
+        rows.append(("Discretisation error", f"{fmt_number(st['discretisation_error_pct'])} % "
+                     "<span class='muted'>(the larger of the two analyses' estimates, from a "
+                     "second mesh 1.5 × coarser)</span>"))
+    if st.get("verdict"):
+        rows.append(("Difference vs the error", html.escape(str(st["verdict"]))))
     cells = "".join(f"<tr><th>{k}</th><td>{v}</td></tr>" for k, v in rows)
     return f"<h2>Stiffness</h2><table class='stiffness'>{cells}</table>"
 
