@@ -24,6 +24,7 @@ def run_summary(report: Mapping[str, Any], *, command: str, seconds: float, out:
     """
     distance = report.get("distance") or {}
     islands = report.get("islands_dropped") or {}
+    stiffness = report.get("stiffness") or {}
     warnings = [str(w) for w in report.get("warnings", ())]
     return {
         "ok": True,
@@ -37,6 +38,9 @@ def run_summary(report: Mapping[str, Any], *, command: str, seconds: float, out:
         "p95_mm": distance.get("p95_mm"),
         "p95_pct_diag": distance.get("p95_pct_diag"),
         "islands_dropped": islands.get("count", 0),
+        "stiffness_ratio": stiffness.get("energy_ratio"),
+        "stiffness_uncertainty": stiffness.get("energy_ratio_uncertainty"),
+        "stiffness_differs": stiffness.get("differs"),
         "n_warnings": len(warnings),
         "warnings": warnings,
         "seconds": round(seconds, 2),
@@ -48,15 +52,29 @@ def run_summary(report: Mapping[str, Any], *, command: str, seconds: float, out:
 def summary_line(summary: Mapping[str, Any]) -> str:
     """One line: ``to2cad: done in 74.2 s: polygonal, 46 faces, valid solid, volume
     deviation +0.12 %, p95 0.20 % of the diagonal (0.31 mm), 0 islands dropped,
-    2 warnings``."""
+    stiffness 0.982 ± 0.021 (within the FE error), 2 warnings`` (stiffness only with a
+    load case)."""
     parts = [f"{summary['strategy']}", f"{summary['n_faces']} faces",
              "valid solid" if summary["valid_solid"] else "NOT a valid solid",
              f"volume deviation {_signed(summary['volume_deviation_pct'])} %",
              f"p95 {_plain(summary['p95_pct_diag'], 2)} % of the diagonal "
              f"({_plain(summary['p95_mm'], 3)} mm)",
              f"{summary['islands_dropped']} island{_s(summary['islands_dropped'])} dropped",
+             *_stiffness(summary),
              f"{summary['n_warnings']} warning{_s(summary['n_warnings'])}"]
     return f"to2cad: done in {summary['seconds']:.1f} s: " + ", ".join(parts)
+
+
+def _stiffness(summary: Mapping[str, Any]) -> list[str]:
+    """``stiffness 0.982 ± 0.021 (within the FE error)``; nothing without a load case."""
+    ratio = summary.get("stiffness_ratio")
+    if ratio is None:
+        return []
+    unc = summary.get("stiffness_uncertainty")
+    if unc is None:
+        return [f"stiffness {ratio:.3f} (no error estimate)"]
+    word = "differs beyond" if summary.get("stiffness_differs") else "within"
+    return [f"stiffness {ratio:.3f} ± {unc:.3f} ({word} the FE error)"]
 
 
 def _signed(value: float | None) -> str:
