@@ -48,7 +48,9 @@ function stiffnessText(r) {
   const s = r.stiffness;
   if (!s) return "— (no load case)";
   if (s.status !== "ok" && s.energy_ratio == null) return `— (${s.status}${s.reason ? `: ${s.reason}` : ""})`;
-  return `${num(s.energy_ratio, 3)} (energy, recon./proposal)`;
+  const unc = s.energy_ratio_uncertainty;
+  if (unc == null) return `${num(s.energy_ratio, 3)} (energy, recon./proposal; no error estimate)`;
+  return `${num(s.energy_ratio, 3)} ± ${num(unc, 3)} (energy, recon./proposal; ${s.differs ? "differs by more than" : "within"} the FE error)`;
 }
 
 /** The key-figures table; with a variant report, a second column and the change. */
