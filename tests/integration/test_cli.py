@@ -50,6 +50,10 @@ def test_success_exit_0_writes_the_contract_outputs(tmp_path: Path, knuckle_stl:
     report = json.loads((out / "report.json").read_text())
     assert report["valid_solid"] is True
     assert "reconstruct" in proc.stderr  # the progress bar names the stages
+    summary = proc.stderr.strip().splitlines()[-1]  # the run ends with its summary line
+    assert summary.startswith("to2cad: done in ") and "faceted, " in summary
+    assert f"{report['n_faces']} faces, valid solid" in summary
+    assert str(out / "model.step") in proc.stdout.splitlines()  # stdout: the files
     TIMINGS.append(f"CLI reconstruct {knuckle_stl.name}: {wall_s:.1f} s wall, exit 0")
 
 
