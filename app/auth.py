@@ -12,6 +12,7 @@ from typing import Annotated
 
 from fastapi import Depends, Request
 from fastapi.concurrency import run_in_threadpool
+from sqlalchemy import Connection
 
 from app.errors import ApiError
 from jobs.keys import KeyStore, KeyView
@@ -44,19 +45,21 @@ def presented_key(request: Request) -> str | None:
     return api_key.strip() if api_key and api_key.strip() else None
 
 
-def _identify(settings: Settings, keys: KeyStore, limiter: RateLimiter, key: str | None
-              ) -> Principal:
+def identify(settings: Settings, keys: KeyStore, limiter: RateLimiter, key: str | None, *,
+             connection: Connection | None = None) -> Principal:
+    """The caller of ``key`` (None: no key presented), counted against its rate limit;
+    ``connection``: one the request's other reads share."""
     if key is None:
-        if settings.require_auth or keys.any_exist():
+        if settings.require_auth or keys.any_exist(connection=connection):
             raise ApiError(401, "missing_api_key", "An API key is required "
                            "(Authorization: Bearer <key> or X-API-Key).", headers=_CHALLENGE)
         return Principal(None)
-    record = keys.lookup(key)
+    record = keys.lookup(key, connection=connection)
     if record is None:
         raise ApiError(401, "invalid_api_key", "Unknown API key.", headers=_CHALLENGE)
     if record.is_revoked:
         raise ApiError(403, "api_key_revoked", f"API key {record.id} was revoked.")
-    retry_after = limiter.hit(record.id)
+    retry_after = limiter.hit(record.id, connection=connection)
     if retry_after is not None:
         raise ApiError(429, "rate_limited",
                        f"Rate limit of {limiter.requests} requests per {limiter.window_s} s "
@@ -67,7 +70,7 @@ def _identify(settings: Settings, keys: KeyStore, limiter: RateLimiter, key: str
 
 async def principal(request: Request) -> Principal:
     state = request.app.state
-    return await run_in_threadpool(_identify, state.runtime.settings, state.keys, state.limiter,
+    return await run_in_threadpool(identify, state.runtime.settings, state.keys, state.limiter,
                                    presented_key(request))
 
 

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import fcntl
 import logging
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 from alembic import command
 from alembic.config import Config
-from sqlalchemy import Engine, create_engine, event, text
+from sqlalchemy import Connection, Engine, create_engine, event, text
 
 log = logging.getLogger(__name__)
 
@@ -17,6 +19,17 @@ MIGRATIONS_DIR = Path(__file__).with_name("migrations")
 #: arbitrary constant key of the PostgreSQL advisory lock serialising migrations
 _PG_MIGRATION_LOCK = 7_212_002_001
 SQLITE_BUSY_TIMEOUT_MS = 30_000
+
+
+@contextmanager
+def connected(engine: Engine, connection: Connection | None = None) -> Iterator[Connection]:
+    """``connection`` if the caller has one (several reads of one request share it: one
+    pool checkout, one ping), else a new one, closed afterwards."""
+    if connection is not None:
+        yield connection
+        return
+    with engine.connect() as own:
+        yield own
 
 
 class NulInText(ValueError):

@@ -14,10 +14,12 @@ import re
 import secrets
 from dataclasses import dataclass
 from datetime import datetime
+from typing import Any
 
-from sqlalchemy import Engine, func, select, update
+from sqlalchemy import Connection, Engine, bindparam, select, update
 from sqlalchemy.orm import sessionmaker
 
+from jobs.db import connected
 from jobs.models import ApiKey, utcnow
 
 KEY_PREFIX = "t2c_"
@@ -45,7 +47,8 @@ def hash_key(key: str) -> str:
     return hashlib.sha256(key.encode("utf-8")).hexdigest()
 
 
-def _view(row: ApiKey) -> KeyView:
+def _view(row: Any) -> KeyView:
+    """The view of an ``ApiKey`` (ORM object or Core row: the same attribute names)."""
     return KeyView(row.id, row.tenant, row.callback_url, row.created_at, row.revoked_at)
 
 
@@ -53,7 +56,10 @@ class KeyStore:
     """API keys over the ledger's engine."""
 
     def __init__(self, engine: Engine) -> None:
+        self.engine = engine
         self._sessions = sessionmaker(engine, expire_on_commit=False)
+        #: keys are revoked, never deleted: once one exists, every later answer is True
+        self._some_exist = False
 
     def create(self, tenant: str, *, callback_url: str | None = None) -> tuple[KeyView, str]:
         """A new key of ``tenant``: its record and the key itself (never stored)."""
@@ -85,12 +91,20 @@ class KeyStore:
                                 .values(revoked_at=utcnow()))
             return True
 
-    def lookup(self, key: str) -> KeyView | None:
-        """The record of ``key`` (revoked or not), or None for an unknown key."""
-        with self._sessions() as session:
-            row = session.scalar(select(ApiKey).where(ApiKey.key_hash == hash_key(key)))
+    def lookup(self, key: str, *, connection: Connection | None = None) -> KeyView | None:
+        """The record of ``key`` (revoked or not), or None for an unknown key; one Core
+        query per request (no cache: a revocation holds from the next request on)."""
+        with connected(self.engine, connection) as conn:
+            row = conn.execute(_BY_HASH, {"h": hash_key(key)}).first()
             return _view(row) if row is not None else None
 
-    def any_exist(self) -> bool:
-        with self._sessions() as session:
-            return bool(session.scalar(select(func.count()).select_from(ApiKey)))
+    def any_exist(self, *, connection: Connection | None = None) -> bool:
+        if not self._some_exist:
+            with connected(self.engine, connection) as conn:
+                self._some_exist = conn.execute(_ANY_KEY).first() is not None
+        return self._some_exist
+
+
+_KEYS = ApiKey.__table__
+_BY_HASH = select(_KEYS).where(_KEYS.c.key_hash == bindparam("h"))
+_ANY_KEY = select(_KEYS.c.id).limit(1)

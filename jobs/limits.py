@@ -18,12 +18,13 @@ import time
 from collections.abc import Iterable
 from datetime import timedelta
 
-from sqlalchemy import Engine, delete, select
+from sqlalchemy import Connection, Engine, bindparam, delete, select
 from sqlalchemy.dialects.postgresql import insert as pg_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import sessionmaker
 
+from jobs.db import connected
 from jobs.models import IdempotencyKey, RateWindow, utcnow
 
 #: scope of idempotency keys sent without an API key
@@ -35,23 +36,37 @@ class RateLimiter:
 
     def __init__(self, engine: Engine, *, requests: int, window_s: int) -> None:
         self.engine, self.requests, self.window_s = engine, requests, window_s
-        self._insert = pg_insert if engine.dialect.name == "postgresql" else sqlite_insert
+        insert = pg_insert if engine.dialect.name == "postgresql" else sqlite_insert
+        # built once: constructing the statement per request cost more than running it
+        self._count = (insert(RateWindow)
+                       .values(key_id=bindparam("key_id"), window_start=bindparam("start"),
+                               count=1)
+                       .on_conflict_do_update(index_elements=["key_id", "window_start"],
+                                              set_={"count": RateWindow.count + 1})
+                       .returning(RateWindow.count))
+        self._forget = delete(RateWindow).where(RateWindow.key_id == bindparam("key_id"),
+                                                RateWindow.window_start < bindparam("start"))
 
-    def hit(self, key_id: str, *, now: float | None = None) -> float | None:
-        """Count one request; None if allowed, else the seconds until the window ends."""
+    def hit(self, key_id: str, *, now: float | None = None,
+            connection: Connection | None = None) -> float | None:
+        """Count one request; None if allowed, else the seconds until the window ends.
+
+        With ``connection`` (not inside a transaction of the caller's; autocommit is
+        fine), the count is made and committed on it."""
         if self.requests <= 0:
             return None
         now = time.time() if now is None else now
         start = int(now // self.window_s) * self.window_s
-        insert = self._insert(RateWindow).values(key_id=key_id, window_start=start, count=1)
-        statement = insert.on_conflict_do_update(
-            index_elements=["key_id", "window_start"],
-            set_={"count": RateWindow.count + 1}).returning(RateWindow.count)
-        with self.engine.begin() as connection:
-            count = int(connection.execute(statement).scalar_one())
-            if count == 1:  # first request of a new window: forget this key's older windows
-                connection.execute(delete(RateWindow).where(RateWindow.key_id == key_id,
-                                                            RateWindow.window_start < start))
+        values = {"key_id": key_id, "start": start}
+        with connected(self.engine, connection) as conn:
+            try:
+                count = int(conn.execute(self._count, values).scalar_one())
+                if count == 1:  # first request of a new window: forget the key's older ones
+                    conn.execute(self._forget, values)
+                conn.commit()
+            except BaseException:
+                conn.rollback()
+                raise
         if count <= self.requests:
             return None
         return max(1.0, math.ceil(start + self.window_s - now))

@@ -115,7 +115,7 @@ def test_webhooks_signed_retried_with_backoff_and_recorded(
         stack.start_worker()
         job = _post(stack.base_url, key, callback_url=receiver.url).json()
         assert job["webhook"] == {"url": receiver.url, "state": "pending", "deliveries": []}
-        receiver.wait_for(3)
+        receiver.wait_for(3, timeout_s=240)  # a worker's start and a job: 60 s at load 8
         with stack.client() as client:
             client.headers["X-API-Key"] = key
             done = poll(client, job["id"], timeout_s=60,

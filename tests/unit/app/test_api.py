@@ -248,3 +248,20 @@ def test_the_job_names_every_uploaded_file_by_role(client: TestClient) -> None:
     assert "/" not in "".join(files.values())
     again = client.get(f"/v1/jobs/{r.json()['id']}").json()
     assert again["input_files"] == files
+
+
+def test_status_has_an_etag_and_answers_304_while_the_job_is_unchanged(
+        client: TestClient) -> None:
+    job = client.post("/v1/jobs", files={"file": ("box.stl", box_stl())}).json()
+    first = client.get(f"/v1/jobs/{job['id']}")
+    assert first.status_code == 200 and first.json() == job
+    etag = first.headers["etag"]
+    assert etag.startswith('"') and first.headers["cache-control"] == "no-cache"
+    same = client.get(f"/v1/jobs/{job['id']}", headers={"If-None-Match": etag})
+    assert same.status_code == 304 and same.content == b"" and same.headers["etag"] == etag
+    client.app.state.runtime.ledger.start_attempt(job["id"], worker="w:1")  # type: ignore[attr-defined]
+    changed = client.get(f"/v1/jobs/{job['id']}", headers={"If-None-Match": etag})
+    assert changed.status_code == 200 and changed.json()["status"] == "running"
+    assert changed.headers["etag"] != etag
+    missing = client.get("/v1/jobs/" + "0" * 32, headers={"If-None-Match": etag})
+    assert missing.status_code == 404 and missing.json()["error"]["code"] == "job_not_found"

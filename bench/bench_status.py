@@ -1,0 +1,185 @@
+"""The status endpoint under polling (issue 17): API CPU per ``GET /v1/jobs/{id}`` and
+the latency 200 pollers at 1 Hz see, against a live ``to2cad api`` in both modes.
+
+Modes: embedded (SQLite ledger, filesystem broker) and distributed (PostgreSQL, a
+database of the run alone, and Redis); both with an API key, so every GET checks the
+key and counts it against the key's rate limit (set to 10^6 per minute here so that
+it counts without refusing). No worker runs: the jobs stay queued.
+
+* CPU per GET: user + system CPU of the API process over ``--gets`` GETs on one
+  keep-alive connection (after 200 for warm-up), and the same for ``GET /healthz``
+  (the server stack alone) for reference.
+* Pollers: ``--pollers`` clients (asyncio, a connection each) GET one of 20 jobs once
+  a second for ``--seconds``, starting spread over the first second; latency of every
+  answer, and every non-200 answer or exception counted as an error.
+
+Usage::
+
+    python bench/bench_status.py [--modes embedded distributed] [--out docs/benchmarks.md]
+
+The table goes between ``<!-- bench:status -->`` and ``<!-- /bench:status -->``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import datetime as dt
+import os
+import platform
+import random
+import shutil
+import sys
+import tempfile
+import time
+import uuid
+from pathlib import Path
+
+import httpx
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "bench"))
+from live_api import LiveApi  # noqa: E402
+from sections import put_section  # noqa: E402
+
+BEGIN, END = "<!-- bench:status -->", "<!-- /bench:status -->"
+PG_ADMIN = os.environ.get("TO2CAD_TEST_PG_ADMIN_URL", "postgresql://postgres@127.0.0.1:5432/test")
+REDIS = os.environ.get("TO2CAD_BENCH_REDIS_URL", "redis://127.0.0.1:6379/14")
+
+
+def _box() -> bytes:
+    from tests.integration.samples import box_stl
+
+    return box_stl()
+
+
+def cpu_per_get(api: LiveApi, path: str, headers: dict[str, str], n: int) -> float:
+    with httpx.Client(base_url=api.base_url, headers=headers) as client:
+        for _ in range(200):
+            client.get(path)
+        before = api.cpu_s()
+        for _ in range(n):
+            if client.get(path).status_code != 200:
+                raise RuntimeError(f"GET {path} failed")
+        return (api.cpu_s() - before) / n * 1000
+
+
+async def _poller(client: httpx.AsyncClient, path: str, end: float, latencies: list[float],
+                  errors: list[str]) -> None:
+    await asyncio.sleep(random.random())
+    while time.monotonic() < end:
+        started = time.monotonic()
+        try:
+            response = await client.get(path)
+            if response.status_code != 200:
+                errors.append(str(response.status_code))
+        except httpx.HTTPError as exc:
+            errors.append(type(exc).__name__)
+        latencies.append(time.monotonic() - started)
+        await asyncio.sleep(max(0.0, 1.0 - (time.monotonic() - started)))
+
+
+async def _poll(base_url: str, headers: dict[str, str], job_ids: list[str], pollers: int,
+                seconds: float) -> tuple[list[float], list[str]]:
+    latencies: list[float] = []
+    errors: list[str] = []
+    limits = httpx.Limits(max_connections=pollers, max_keepalive_connections=pollers)
+    async with httpx.AsyncClient(base_url=base_url, headers=headers, limits=limits,
+                                 timeout=30) as client:
+        end = time.monotonic() + seconds
+        await asyncio.gather(*(_poller(client, f"/v1/jobs/{job_ids[i % len(job_ids)]}", end,
+                                       latencies, errors) for i in range(pollers)))
+    return latencies, errors
+
+
+def _percentile(values: list[float], q: float) -> float:
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
+
+
+def run_mode(mode: str, folder: Path, gets: int, pollers: int, seconds: float) -> dict:
+    env: dict[str, str] = {"rate_limit_requests": "1000000", "max_active_jobs_per_tenant": "0"}
+    database = None
+    if mode == "distributed":
+        import psycopg
+
+        database = f"to2cad_bench_{uuid.uuid4().hex[:10]}"
+        with psycopg.connect(PG_ADMIN, autocommit=True) as conn:
+            conn.execute(f'CREATE DATABASE "{database}"')
+        env.update(database_url=f"{PG_ADMIN.rsplit('/', 1)[0]}/{database}", broker_url=REDIS,
+                   queue_name=f"bench-{database}")
+    api = LiveApi(folder / mode / "data", **env)
+    (folder / mode).mkdir(parents=True)
+    try:
+        api.start()
+        key = api.command("keys", "create", "--tenant", "bench").strip().splitlines()[-1]
+        headers = {"X-API-Key": key}
+        with httpx.Client(base_url=api.base_url, headers=headers) as client:
+            job_ids = [client.post("/v1/jobs", files={"file": ("box.stl", _box())}).json()["id"]
+                       for _ in range(20)]
+        load = os.getloadavg()[0]
+        healthz = cpu_per_get(api, "/healthz", headers, gets)
+        status = cpu_per_get(api, f"/v1/jobs/{job_ids[0]}", headers, gets)
+        before = api.cpu_s()
+        latencies, errors = asyncio.run(_poll(api.base_url, headers, job_ids, pollers, seconds))
+        poll_cpu = (api.cpu_s() - before) / max(len(latencies), 1) * 1000
+        return {"mode": mode, "load": load, "healthz_ms": healthz, "status_ms": status,
+                "requests": len(latencies), "errors": len(errors),
+                "p50_ms": _percentile(latencies, 0.5) * 1000,
+                "p99_ms": _percentile(latencies, 0.99) * 1000,
+                "max_ms": max(latencies) * 1000, "poll_cpu_ms": poll_cpu,
+                "load_after": os.getloadavg()[0]}
+    finally:
+        api.stop()
+        if database is not None:
+            import psycopg
+
+            with psycopg.connect(PG_ADMIN, autocommit=True) as conn:
+                conn.execute(f'DROP DATABASE IF EXISTS "{database}" WITH (FORCE)')
+
+
+def table(rows: list[dict], pollers: int, seconds: float) -> str:
+    out = [f"| mode | load (start → end) | CPU per GET /healthz ms | CPU per GET /v1/jobs/{{id}} "
+           f"ms | {pollers} pollers × {seconds:.0f} s: requests | errors | p50 ms | p99 ms | "
+           "max ms | CPU per polled GET ms |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        out.append(f"| {r['mode']} | {r['load']:.2f} → {r['load_after']:.2f} | "
+                   f"{r['healthz_ms']:.2f} | {r['status_ms']:.2f} | {r['requests']} | "
+                   f"{r['errors']} | {r['p50_ms']:.1f} | {r['p99_ms']:.1f} | {r['max_ms']:.1f} | "
+                   f"{r['poll_cpu_ms']:.2f} |")
+    return "\n".join(out) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--modes", nargs="*", default=["embedded", "distributed"],
+                    choices=["embedded", "distributed"])
+    ap.add_argument("--gets", type=int, default=2000)
+    ap.add_argument("--pollers", type=int, default=200)
+    ap.add_argument("--seconds", type=float, default=30.0)
+    ap.add_argument("--out", type=Path, default=REPO / "docs" / "benchmarks.md")
+    args = ap.parse_args(argv)
+    folder = Path(tempfile.mkdtemp(prefix="bench-status-"))
+    try:
+        rows = [run_mode(m, folder, args.gets, args.pollers, args.seconds) for m in args.modes]
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    text = table(rows, args.pollers, args.seconds)
+    print(text)
+    when = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
+    put_section(args.out, BEGIN, END, (
+        f"## Status endpoint (bench/bench_status.py, {when}, {platform.machine()}, "
+        f"{os.cpu_count()} cores)\n\n"
+        "A live `to2cad api` with an API key (every GET checks the key and counts it "
+        "against the key's rate limit); 'CPU per GET' = user + system CPU of the API "
+        f"process over {args.gets} keep-alive GETs; the pollers each GET one of 20 queued "
+        "jobs once a second on their own connection (the client runs on the same 2 cores). "
+        "Issue 17 target: ≤ 1.5 ms per GET, p99 ≤ 50 ms with no errors (before: 6-8 ms, "
+        "10.7 ms distributed with a key; p99 11-22 s). 'load' = 1-minute load average.\n\n"
+        + text))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
