@@ -327,20 +327,30 @@ def _variant(args: argparse.Namespace, source: Path, changes: dict[str, Any], st
 @_exits
 def medial(args: argparse.Namespace) -> int:
     """``to2cad medial``: writes OUT/skeleton.ply and OUT/medial.json."""
+    started = time.perf_counter()
     job_params = _validated({"units": args.units, "mat_method": args.mat_method})
     data = _read(args.input)
     _check_mesh(data, args.input.name, args.units)
+    warned: list[str] = []
+
+    def warn(text: str) -> None:
+        warned.append(text)
+        _warn(text)
 
     def run() -> Any:
         from pipeline.run import medial_only
 
         _compile_kernels_once()
         return medial_only(data, args.input.name, job_params.pipeline_kwargs(),
-                           on_warning=_warn)
+                           on_warning=warn)
 
     result = _running(run)
     summary = json.dumps(result.summary, indent=2, allow_nan=False).encode() + b"\n"
     for path in _write(args.out, {"skeleton.ply": result.skeleton_ply,
                                   "medial.json": summary}):
         print(path)
+    n_warnings = len(warned)
+    print(f"to2cad: done in {time.perf_counter() - started:.1f} s: "
+          f"{result.summary['n_points']} medial points, "
+          f"{n_warnings} warning{'' if n_warnings == 1 else 's'}", file=sys.stderr, flush=True)
     return EXIT_OK

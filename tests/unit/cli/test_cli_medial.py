@@ -17,17 +17,21 @@ def test_parser_medial_defaults() -> None:
     assert (args.units, args.mat_method) == ("mm", "shrinking_ball")
 
 
-def test_medial_writes_skeleton_and_summary(tmp_path: Path) -> None:
+def test_medial_writes_skeleton_and_summary(tmp_path: Path,
+                                            capsys: pytest.CaptureFixture) -> None:
     model = tmp_path / "box.stl"
     model.write_bytes(box_stl())
     out = tmp_path / "out"
     assert main(["medial", str(model), "--out", str(out)]) == 0
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last.startswith("to2cad: done in ") and " medial points, " in last
     assert {p.name for p in out.iterdir()} == {"skeleton.ply", "medial.json"}
     summary = json.loads((out / "medial.json").read_text())
     assert summary["n_points"] > 0 and summary["seconds_mat"] > 0
     assert set(summary["stages"]) == {"ingest", "prepare", "medial"}
     ply = read_skeleton_ply((out / "skeleton.ply").read_bytes())
     assert len(ply["radius"]) == summary["n_points"]
+    assert f"{summary['n_points']} medial points" in last
 
 
 @pytest.mark.parametrize("case", ["empty", "nan"])
