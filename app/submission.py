@@ -23,7 +23,7 @@ from celery import Celery
 from app.errors import ApiError, from_invalid_input
 from app.upload import Part, safe_filename
 from jobs.keys import KeyView
-from jobs.ledger import JobView, new_job_id
+from jobs.ledger import ActiveLimitReached, JobView, new_job_id
 from jobs.limits import ANONYMOUS_SCOPE, IdempotencyConflict, IdempotencyStore
 from jobs.params import InvalidParams, JobParams, parse_params
 from jobs.queue import enqueue_reconstruct
@@ -225,10 +225,28 @@ def replayed_job(runtime: Runtime, job_id: str) -> JobView:
 
 
 def check_active_limit(runtime: Runtime, tenant: str | None) -> None:
+    """The early refusal (before any file is stored); the exact one is the insert's
+    (:func:`insert_job`)."""
     limit = runtime.settings.max_active_jobs_per_tenant
     if limit and runtime.ledger.count_active(tenant) >= limit:
-        raise ApiError(429, "too_many_active_jobs", f"At most {limit} queued or running jobs "
-                       "per tenant; retry when one has finished.", headers={"Retry-After": "10"})
+        raise too_many_active(limit)
+
+
+def too_many_active(limit: int) -> ApiError:
+    return ApiError(429, "too_many_active_jobs", f"At most {limit} queued or running jobs "
+                    "per tenant; retry when one has finished.", headers={"Retry-After": "10"})
+
+
+def insert_job(runtime: Runtime, params: dict[str, Any], inputs: dict[str, Any], *,
+               job_id: str, tenant: str | None, callback_url: str | None,
+               parent_id: str | None = None) -> JobView:
+    """The ledger row, within the tenant's active-job limit (exact under concurrency)."""
+    try:
+        return runtime.ledger.create(params, inputs, job_id=job_id, tenant=tenant,
+                                     callback_url=callback_url, parent_id=parent_id,
+                                     active_limit=runtime.settings.max_active_jobs_per_tenant)
+    except ActiveLimitReached as exc:
+        raise too_many_active(exc.limit) from exc
 
 
 def create_job(runtime: Runtime, celery: Celery, parts: dict[str, Part], params: JobParams, *,
@@ -250,8 +268,8 @@ def create_job(runtime: Runtime, celery: Celery, parts: dict[str, Part], params:
                 stored = runtime.storage.put_file(job_id, "inputs", STORED_NAME[role],
                                                   parts[part_name].path, move=True)
                 files[role] = stored.name
-        job = runtime.ledger.create(params.model_dump(mode="json"), inputs, job_id=job_id,
-                                    tenant=tenant, callback_url=callback_url)
+        job = insert_job(runtime, params.model_dump(mode="json"), inputs, job_id=job_id,
+                         tenant=tenant, callback_url=callback_url)
         created = True
         try:
             enqueue_reconstruct(celery, job_id)

@@ -19,7 +19,7 @@ from celery import Celery
 from fastapi import Request
 
 from app.errors import ApiError
-from app.submission import checked_callback, create_once
+from app.submission import checked_callback, create_once, insert_job
 from jobs.ledger import JobView, new_job_id
 from jobs.limits import IdempotencyStore
 from jobs.params import InvalidParams, JobParams, validate_params
@@ -139,8 +139,8 @@ def create_variant(runtime: Runtime, celery: Celery, parent: JobView, params: Jo
               "model_filename": parent.inputs.get("model_filename", "model.stl"),
               "filenames": dict(parent.inputs.get("filenames", {})),
               "source_job": source}
-    job = runtime.ledger.create(params.model_dump(mode="json"), inputs, job_id=job_id,
-                                tenant=tenant, callback_url=callback_url, parent_id=parent.id)
+    job = insert_job(runtime, params.model_dump(mode="json"), inputs, job_id=job_id,
+                     tenant=tenant, callback_url=callback_url, parent_id=parent.id)
     try:
         enqueue_reconstruct(celery, job_id)
     except Exception as exc:

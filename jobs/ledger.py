@@ -94,6 +94,14 @@ class Holder:
     updated_at: datetime
 
 
+class ActiveLimitReached(Exception):
+    """The tenant already has ``limit`` queued or running jobs; nothing was inserted."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__(limit)
+        self.limit = limit
+
+
 class AnyTenant:
     """Marker: a ledger query over every tenant's jobs."""
 
@@ -216,10 +224,7 @@ class Ledger:
     def count_active(self, tenant: str | None) -> int:
         """Queued or running jobs of ``tenant``."""
         with self._session() as session:
-            query = select(func.count()).select_from(Job).where(
-                Job.status.in_([JobStatus.QUEUED.value, JobStatus.RUNNING.value]),
-                Job.tenant.is_(None) if tenant is None else Job.tenant == tenant)
-            return int(session.scalar(query) or 0)
+            return int(session.scalar(_active_count(tenant)) or 0)
 
     def count_by_status(self) -> dict[str, int]:
         with self._session() as session:
@@ -230,7 +235,16 @@ class Ledger:
 
     def create(self, params: dict[str, Any], inputs: dict[str, Any], *, job_id: str | None = None,
                tenant: str | None = None, callback_url: str | None = None,
-               parent_id: str | None = None) -> JobView:
+               parent_id: str | None = None, active_limit: int = 0) -> JobView:
+        """Insert a queued job; with ``active_limit`` only if the tenant then has at most
+        that many queued or running jobs, else :class:`ActiveLimitReached`.
+
+        The count and the insert are one transaction that concurrent creators of the
+        tenant pass one at a time: on PostgreSQL behind a transaction-scoped advisory
+        lock on the tenant, on SQLite behind the write lock the insert takes first (the
+        count after it sees every committed job and this one). So N simultaneous
+        requests against a limit k create exactly k jobs, in any number of processes.
+        """
         now = utcnow()
         job = Job(
             id=job_id or new_job_id(), status=JobStatus.QUEUED.value, stage=None, fraction=0.0,
@@ -238,7 +252,14 @@ class Ledger:
             tenant=tenant, callback_url=callback_url, requeues=0, parent_id=parent_id,
         )
         with self._session() as session:
+            if active_limit and self.engine.dialect.name == "postgresql":
+                session.execute(_LOCK_TENANT, {"tenant": tenant or ""})
             session.add(job)
+            if active_limit:
+                session.flush()
+                active = session.scalar(_active_count(tenant))
+                if int(active or 0) > active_limit:
+                    raise ActiveLimitReached(active_limit)
         return self.get(job.id)  # type: ignore[return-value]
 
     def set_task_id(self, job_id: str, task_id: str) -> None:
@@ -452,6 +473,16 @@ class Ledger:
 
 _LOAD_ALL = (selectinload(Job.artifacts), selectinload(Job.stage_events),
              selectinload(Job.deliveries))
+#: serialises job creation per tenant on PostgreSQL (key: a namespace and the tenant's hash)
+_LOCK_TENANT = text("SELECT pg_advisory_xact_lock(720217, hashtext(:tenant))")
+
+
+def _active_count(tenant: str | None) -> Any:
+    return select(func.count()).select_from(Job).where(
+        Job.status.in_([JobStatus.QUEUED.value, JobStatus.RUNNING.value]),
+        Job.tenant.is_(None) if tenant is None else Job.tenant == tenant)
+
+
 _JOBS, _ARTIFACTS = Job.__table__, Artifact.__table__
 _STAGE_EVENTS, _DELIVERIES = StageEvent.__table__, WebhookDelivery.__table__
 _JOB_BY_ID = select(_JOBS).where(_JOBS.c.id == bindparam("id"))

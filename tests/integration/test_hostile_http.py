@@ -26,6 +26,8 @@ from tests.integration.samples import box_stl
 pytestmark = pytest.mark.integration
 
 BIG_INT = "9" * 5000
+#: the active-job limit of the live APIs (the last test submits 3 x this at once)
+LIMIT = 3
 DEEP = "[" * 100_000
 
 
@@ -42,7 +44,8 @@ def _start(folder: Path, **env: str) -> tuple[Service, int]:
     service = Service("api", [*TO2CAD, "api", "--host", "127.0.0.1", "--port", str(port)],
                       service_env(data_dir=str(folder / "data"), webhook_secret=WEBHOOK_SECRET,
                                   webhook_allow_private="1", rate_limit_requests="0",
-                                  max_upload_mb="2", **env), folder / "api.log").start()
+                                  max_upload_mb="2", max_active_jobs_per_tenant=str(LIMIT),
+                                  **env), folder / "api.log").start()
     wait_ready(f"http://127.0.0.1:{port}", service, 60)
     return service, port
 
@@ -164,3 +167,37 @@ def test_hostile_requests_are_4xx_json_and_the_connection_is_kept(live: LiveApi)
     with live.connection() as conn:  # nothing refused became a job (the parent only)
         listing = conn.request(http_request("GET", "/v1/jobs")).json()
     assert listing["total"] == 1, listing
+
+
+def test_simultaneous_submissions_pass_the_active_job_limit_exactly(live: LiveApi) -> None:
+    """3 x LIMIT submissions of one tenant at once (no worker: jobs stay queued) create
+    exactly LIMIT jobs; the others are 429 too_many_active_jobs (the count before the
+    insert let one more through)."""
+    import threading
+
+    before = _count_active(live)
+    assert before == 0
+    barrier = threading.Barrier(3 * LIMIT)
+    answers: list[tuple[int, str | None]] = []
+
+    def submit() -> None:
+        with live.connection() as conn:
+            data = _submit()
+            barrier.wait()
+            response = conn.request(data)
+            answers.append((response.status, response.error_code))
+
+    threads = [threading.Thread(target=submit) for _ in range(3 * LIMIT)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=120)
+    assert sorted(answers, key=str) == sorted([(202, None)] * LIMIT + [
+        (429, "too_many_active_jobs")] * (2 * LIMIT), key=str), answers
+    assert _count_active(live) == LIMIT
+
+
+def _count_active(live: LiveApi) -> int:
+    with live.connection() as conn:
+        listing = conn.request(http_request("GET", "/v1/jobs?status=queued")).json()
+    return int(listing["total"])

@@ -193,3 +193,35 @@ def test_nul_in_a_text_parameter_is_refused_on_both_backends(ledger: Ledger) -> 
     assert ledger.record_progress(job_id, "prepare: a\0b", 0.5) is JobStatus.RUNNING
     job = ledger.finish(job_id, JobStatus.FAILED, error_code="bad", error_message="x\0y")
     assert job.stage == "prepare: a\\0b" and job.error_message == "x\\0y"
+
+
+def test_the_active_job_limit_is_exact_under_concurrent_creation(ledger: Ledger) -> None:
+    """Twelve threads create jobs of one tenant at once against a limit of 4: exactly
+    four rows, every other creator refused (a count before the insert let more in)."""
+    import threading
+
+    from jobs.ledger import ActiveLimitReached
+
+    barrier = threading.Barrier(12)
+    outcomes: list[str] = []
+
+    def create() -> None:
+        barrier.wait()
+        try:
+            ledger.create({}, {}, tenant="acme", active_limit=4)
+            outcomes.append("created")
+        except ActiveLimitReached:
+            outcomes.append("refused")
+
+    threads = [threading.Thread(target=create) for _ in range(12)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=120)
+    assert sorted(outcomes) == ["created"] * 4 + ["refused"] * 8
+    assert ledger.count_active("acme") == 4
+    ledger.create({}, {}, tenant="other", active_limit=4)  # per tenant
+    job = ledger.list(tenant="acme")[0][0]
+    ledger.finish(job.id, JobStatus.FAILED, error_code="x")  # a finished job frees a place
+    ledger.create({}, {}, tenant="acme", active_limit=4)
+    assert ledger.count_active("acme") == 4
