@@ -190,10 +190,12 @@ def _run_with_progress(inputs: Any, params_kwargs: dict[str, Any], *, quiet: boo
 
     params = ReconstructParams(**params_kwargs)
     _compile_kernels_once()
+    budget = _StageBudget()
     with tqdm(total=100, unit="%", disable=quiet, file=sys.stderr,
-              bar_format="{desc:<12} {percentage:3.0f}%|{bar}| {elapsed}") as bar:
+              bar_format="{desc:<12} {percentage:3.0f}%|{bar}| {elapsed}") as bar, budget:
 
         def on_progress(stage: str, fraction: float) -> None:
+            budget.arm(stage)
             bar.set_description_str(stage)
             bar.update(max(0.0, 100.0 * fraction - bar.n))
 
@@ -204,6 +206,46 @@ def _run_with_progress(inputs: Any, params_kwargs: dict[str, Any], *, quiet: boo
         bar.set_description_str("done")
         bar.update(100.0 - bar.n)
     return output
+
+
+class _StageBudget:
+    """The worker's stage budget in this process: a stage that reports no progress for
+    ``Settings.stage_budget_s`` (``TO2CAD_STAGE_TIMEOUT_S``, ``TO2CAD_STAGE_TIMEOUTS_S``)
+    ends the run, exit 1, with every thread's stack on stderr after faulthandler's
+    "Timeout" line.
+
+    faulthandler's timer is a C thread that needs no GIL: it fires while a stage is
+    stuck in C code (an OpenCASCADE call), where neither a Python thread nor Ctrl-C
+    gets to run.
+    """
+
+    def __init__(self) -> None:
+        from jobs.settings import get_settings
+
+        self.settings = get_settings()
+
+    def arm(self, label: str) -> None:
+        """(Re)start the timer with the budget of ``label``'s stage."""
+        import faulthandler
+
+        stage = label.split(":", 1)[0].strip()
+        for stream in (sys.stderr, sys.__stderr__):  # a captured stderr has no descriptor
+            if stream is None:
+                continue
+            try:
+                faulthandler.dump_traceback_later(self.settings.stage_budget_s(stage),
+                                                  exit=True, file=stream)
+                return
+            except (AttributeError, ValueError, OSError):
+                continue
+
+    def __enter__(self) -> _StageBudget:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        import faulthandler
+
+        faulthandler.cancel_dump_traceback_later()
 
 
 def _write_outputs(out_dir: Path, artifacts: dict[str, bytes]) -> list[Path]:

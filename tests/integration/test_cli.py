@@ -144,3 +144,30 @@ def test_tetrahedron_ends_within_a_minute(tmp_path: Path) -> None:
         assert "Traceback" not in proc.stderr
     TIMINGS.append(f"CLI reconstruct of the 284-byte tetrahedron: {wall_s:.1f} s wall, "
                    f"{cpu_s:.1f} s CPU, exit {proc.returncode}")
+
+
+def test_stage_that_stops_reporting_ends_the_cli_with_exit_1(tmp_path: Path) -> None:
+    # The hang (tests/integration/faultinject) sleeps in "prepare" without reporting;
+    # the stage budget's timer (faulthandler: a C thread) ends the process.
+    import os
+    import time
+
+    model = tmp_path / "box.stl"
+    model.write_bytes(box_stl())
+    flag = tmp_path / "hang-flag"
+    flag.touch()
+    env = service_env(data_dir=str(tmp_path / "unused-data"),
+                      stage_timeouts_s='{"prepare": 3}')
+    env.update(FAULT_HANG_AT="prepare", FAULT_HANG_FLAG=str(flag),
+               PYTHONPATH=os.pathsep.join([str(Path(__file__).parent / "faultinject"),
+                                           env.get("PYTHONPATH", "")]))
+    t0 = time.perf_counter()
+    proc = subprocess.run([*TO2CAD, "reconstruct", str(model), "--out", str(tmp_path / "out"),
+                           "-q", "--strategy", "faceted"], env=env, capture_output=True,
+                          text=True, timeout=300, cwd=tmp_path)
+    wall_s = time.perf_counter() - t0
+    assert not flag.exists()  # the hang was reached
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    assert "Timeout (0:00:03)!" in proc.stderr and "faultinject" in proc.stderr
+    assert not (tmp_path / "out" / "model.step").exists()
+    TIMINGS.append(f"CLI with a stage silent past its 3 s budget: exit 1 after {wall_s:.1f} s")
