@@ -36,3 +36,35 @@ def test_redis_broker_check(tmp_path: Path, redis_url: str) -> None:
     with pytest.raises(Exception):  # noqa: B017 - any connection error will do
         check_broker(make_celery(Settings(data_dir=tmp_path, broker_url="redis://127.0.0.1:1/0")),
                      timeout_s=1)
+
+
+def test_waiting_task_ids_reads_the_redis_queue(tmp_path: Path, redis_url: str) -> None:
+    import uuid
+
+    from jobs import queue as q
+
+    settings = Settings(data_dir=tmp_path, broker_url=redis_url,
+                        queue_name=f"q-waiting-{uuid.uuid4().hex[:8]}")
+    app = make_celery(settings)
+    assert q.waiting_task_ids(app, settings.queue_name) == set()
+    ids = {uuid.uuid4().hex for _ in range(3)}
+    for job_id in ids:
+        q.enqueue_reconstruct(app, job_id)
+    assert q.waiting_task_ids(app, settings.queue_name) == ids
+    assert q.queue_depth(app, settings.queue_name) == 3
+    with app.connection_for_write() as connection:
+        connection.default_channel.client.delete(settings.queue_name)
+    assert q.waiting_task_ids(app, settings.queue_name) == set()
+
+
+def test_revoke_does_not_terminate(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # The worker's main process stops a cancelled task (worker.supervision); Celery's
+    # terminate would drop the request from the worker's active set before it could.
+    from jobs import queue as q
+
+    app = make_celery(Settings(data_dir=tmp_path / "data"))
+    sent: list[tuple[str, dict[str, object]]] = []
+    monkeypatch.setattr(app.control, "revoke",
+                        lambda task_id, **kwargs: sent.append((task_id, kwargs)))
+    q.revoke(app, "a" * 32)
+    assert sent == [("a" * 32, {})]
