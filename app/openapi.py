@@ -69,12 +69,14 @@ ERROR_CODES: dict[str, tuple[int, str]] = {
     "too_many_triangles": (422, "more triangles than TO2CAD_MAX_TRIANGLES"),
     "no_triangles": (422, "an STL without a triangle"),
     "non_finite_coordinates": (422, "NaN or infinite coordinates"),
+    "degenerate_mesh": (422, "every face degenerate, or the mesh encloses no volume (flat)"),
 }
 
 _EVERY_V1 = ("missing_api_key", "invalid_api_key", "api_key_revoked", "rate_limited",
              "invalid_request", "nul_in_text", "database_unavailable", "internal_error")
 _STL = ("unsupported_format", "empty_file", "truncated_stl", "triangle_count_mismatch",
-        "malformed_ascii_stl", "too_many_triangles", "no_triangles", "non_finite_coordinates")
+        "malformed_ascii_stl", "too_many_triangles", "no_triangles", "non_finite_coordinates",
+        "degenerate_mesh")
 _ONE_JOB = ("job_not_found",)
 
 #: (method, path) -> the codes its answers may carry (besides those of every /v1 route)

@@ -33,7 +33,9 @@ from jobs.settings import Settings
 from jobs.webhooks import InvalidCallback, check_callback_url
 from pipeline.errors import InvalidInput
 from pipeline.ingest.formats import TRIMESH_FORMATS, extension, read_trimesh_format
+from pipeline.ingest.screen import SoupScreen, screen_triangles
 from pipeline.ingest.stl_stream import check_stl_stream
+from pipeline.params import UNIT_TO_MM, Units
 
 log = logging.getLogger(__name__)
 
@@ -85,30 +87,37 @@ def validate_parts(parts: dict[str, Part], max_triangles: int,
         params = parse_params(parts["params"].read_text() if "params" in parts else None)
     except InvalidParams as exc:
         raise ApiError(422, "invalid_params", exc.message, exc.details) from exc
+    scale = UNIT_TO_MM[Units(params.units.value)]
     with slots.slot() if slots is not None else nullcontext():
         for name in MESH_PARTS:
             if name not in parts:
                 continue
             if name == "file" and extension(parts[name].filename) in TRIMESH_FORMATS:
-                check_other_format(parts[name], max_triangles)
+                check_other_format(parts[name], max_triangles, scale_to_mm=scale)
             else:
-                check_stl(parts[name].path, max_triangles, part=None if name == "file" else name)
+                check_stl(parts[name].path, max_triangles, part=None if name == "file" else name,
+                          scale_to_mm=scale)
         if "load_case" in parts:
             check_load_case(parts["load_case"])
     return params
 
 
-def check_stl(path: Path, max_triangles: int, *, part: str | None) -> int:
+def check_stl(path: Path, max_triangles: int, *, part: str | None,
+              scale_to_mm: float = 1.0) -> int:
     """Validate the STL at ``path`` in bounded memory (chunked reads, no copy of the
-    file or of its triangles); returns its triangle count."""
+    file or of its triangles) and refuse what encloses no volume (the CLI's screen,
+    streamed); returns its triangle count."""
+    screen = SoupScreen(scale_to_mm=scale_to_mm)
     try:
         with open(path, "rb") as handle:
-            return check_stl_stream(handle, max_triangles=max_triangles)
+            n = check_stl_stream(handle, max_triangles=max_triangles, on_triangles=screen.add)
+        screen.finish()
     except InvalidInput as exc:
         raise from_invalid_input(exc, part=part) from exc
+    return n
 
 
-def check_other_format(part: Part, max_triangles: int) -> int:
+def check_other_format(part: Part, max_triangles: int, *, scale_to_mm: float = 1.0) -> int:
     """Validate an OBJ/PLY/OFF/3MF model (read whole with trimesh, so at most
     ``MAX_OTHER_FORMAT_BYTES``); returns its triangle count."""
     ext = extension(part.filename)
@@ -118,10 +127,12 @@ def check_other_format(part: Part, max_triangles: int) -> int:
                        f"{MAX_OTHER_FORMAT_BYTES >> 20} MiB (this one has {size >> 20} MiB); "
                        "send binary STL for larger ones.")
     try:
-        return len(read_trimesh_format(part.path.read_bytes(), ext,
-                                       max_triangles=max_triangles))
+        triangles = read_trimesh_format(part.path.read_bytes(), ext,
+                                        max_triangles=max_triangles)
+        screen_triangles(triangles, scale_to_mm=scale_to_mm)
     except InvalidInput as exc:
         raise from_invalid_input(exc) from exc
+    return len(triangles)
 
 
 def check_load_case(part: Part) -> None:

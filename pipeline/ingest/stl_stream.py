@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import codecs
 import re
+from collections.abc import Callable
 from typing import BinaryIO
 
 import numpy as np
@@ -42,13 +43,17 @@ _BATCH_FACETS = 1024
 
 def check_stl_stream(handle: BinaryIO, *, max_triangles: int = MAX_TRIANGLES_DEFAULT,
                      chunk_bytes: int = STREAM_CHUNK_BYTES,
-                     window_chars: int = STREAM_WINDOW_CHARS) -> int:
+                     window_chars: int = STREAM_WINDOW_CHARS,
+                     on_triangles: Callable[[np.ndarray], None] | None = None) -> int:
     """Validate the STL in ``handle`` (binary, seekable, read from its start).
 
     Returns
     -------
     n_triangles : int
         Triangles in the file, as ``len(read_stl(data))`` would be.
+
+    ``on_triangles`` receives the corners block by block ((k, 3, 3) float64, file
+    units, in file order), e.g. a :class:`pipeline.ingest.screen.SoupScreen`'s ``add``.
 
     Raises
     ------
@@ -61,10 +66,10 @@ def check_stl_stream(handle: BinaryIO, *, max_triangles: int = MAX_TRIANGLES_DEF
     handle.seek(0)
     kind = stl.sniff_head_with_limit(handle.read(stl.SNIFF_BYTES), size, max_triangles)
     if kind == "binary":
-        n, n_bad = _check_binary(handle, size, chunk_bytes)
+        n, n_bad = _check_binary(handle, size, chunk_bytes, on_triangles)
     else:
         _count_and_decode(handle, max_triangles, chunk_bytes)
-        n, n_bad = _AsciiChecker(handle, chunk_bytes, window_chars).run()
+        n, n_bad = _AsciiChecker(handle, chunk_bytes, window_chars, on_triangles).run()
     if n == 0:
         raise InvalidInput("The STL contains no triangles.", code="no_triangles")
     if n_bad:
@@ -79,7 +84,8 @@ def _chunks(handle: BinaryIO, start: int, chunk_bytes: int):  # type: ignore[no-
         yield chunk
 
 
-def _check_binary(handle: BinaryIO, size: int, chunk_bytes: int) -> tuple[int, int]:
+def _check_binary(handle: BinaryIO, size: int, chunk_bytes: int,
+                  on_triangles: Callable[[np.ndarray], None] | None = None) -> tuple[int, int]:
     """(records, records with a non-finite corner); the size matched the header."""
     n = n_bad = 0
     carry = b""
@@ -90,6 +96,8 @@ def _check_binary(handle: BinaryIO, size: int, chunk_bytes: int) -> tuple[int, i
         corners = np.frombuffer(data[:whole], dtype=stl.BINARY_RECORD_DTYPE)["corners"]
         n += corners.shape[0]
         n_bad += int((~np.isfinite(corners)).any(axis=(1, 2)).sum())
+        if on_triangles is not None and not n_bad and len(corners):
+            on_triangles(corners.astype(np.float64))
     if n != (size - _PREFIX) // _RECORD:  # the file changed under us
         raise InvalidInput("The STL changed while it was being read.", code="truncated_stl")
     return n, n_bad
@@ -126,7 +134,9 @@ def _count_and_decode(handle: BinaryIO, max_triangles: int, chunk_bytes: int) ->
 class _AsciiChecker:
     """Second pass: ``read_stl``'s grammar over a window sliding along the text."""
 
-    def __init__(self, handle: BinaryIO, chunk_bytes: int, window_chars: int) -> None:
+    def __init__(self, handle: BinaryIO, chunk_bytes: int, window_chars: int,
+                 on_triangles: Callable[[np.ndarray], None] | None = None) -> None:
+        self.on_triangles = on_triangles
         self.source = _chunks(handle, 0, chunk_bytes)
         self.decoder = codecs.getincrementaldecoder("utf-8")()
         self.window = window_chars
@@ -189,6 +199,8 @@ class _AsciiChecker:
             self.n += values.shape[0]
             self.n_bad += int((~np.isfinite(values)).any(axis=(1, 2)).sum())
             self.batch = []
+            if self.on_triangles is not None and not self.n_bad:
+                self.on_triangles(values)
 
     def run(self) -> tuple[int, int]:
         self._skip_whitespace()

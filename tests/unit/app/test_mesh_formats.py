@@ -44,3 +44,21 @@ def test_a_bad_or_too_large_other_format_is_refused(tmp_path: Path) -> None:
         r = client.post("/v1/jobs", files={"file": ("part.obj", b"", "x/y")})
         assert r.json()["error"]["code"] == "empty_file"
         assert client.get("/v1/jobs").json()["total"] == 0
+
+
+def test_a_mesh_that_encloses_no_volume_is_refused_at_the_door(client: TestClient) -> None:
+    """The CLI's screen, streamed: a flat STL (a box's top face only, in two triangles)
+    and a flat OBJ are 422 degenerate_mesh before any job exists."""
+    from tests.integration.samples import binary_stl
+
+    top = box_triangles()[[2, 3]]  # the two triangles of one face: flat
+    r = client.post("/v1/jobs", files={"file": ("flat.stl", binary_stl(top), "model/stl")})
+    assert r.status_code == 422 and r.json()["error"]["code"] == "degenerate_mesh", r.text
+    vertices, inverse = np.unique(top.reshape(-1, 3), axis=0, return_inverse=True)
+    obj = _export(trimesh.Trimesh(vertices, inverse.reshape(-1, 3), process=False), "obj")
+    r = client.post("/v1/jobs", files={"file": ("flat.obj", obj, "x/y")})
+    assert r.status_code == 422 and r.json()["error"]["code"] == "degenerate_mesh", r.text
+    r = client.post("/v1/jobs", files={"file": ("box.stl", binary_stl(box_triangles()),
+                                                "model/stl")})
+    assert r.status_code == 202, r.text
+    assert client.get("/v1/jobs").json()["total"] == 1

@@ -32,7 +32,7 @@ def test_every_code_the_app_raises_is_documented_with_its_status() -> None:
     for code, status in raised.items():
         assert code in ERROR_CODES, f"{code} is raised in app/ but not in app.openapi"
         assert ERROR_CODES[code][0] == status, code
-    for module in ("stl.py", "stl_stream.py", "formats.py"):
+    for module in ("stl.py", "stl_stream.py", "formats.py", "screen.py"):
         for code in INPUT_CODE.findall((REPO / "pipeline" / "ingest" / module).read_text()):
             assert ERROR_CODES[code][0] == INVALID_INPUT_STATUS.get(code, 422), code
     routed = {c for codes in [*ROUTE_ERRORS.values(), *OTHER_ROUTE_ERRORS.values()]
