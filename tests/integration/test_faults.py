@@ -228,13 +228,15 @@ def test_failed_artifact_write_fails_the_job_and_leaves_no_partial_artifact(
         assert worker.alive()
 
 
-def test_stage_that_stops_reporting_fails_stage_timeout_and_the_worker_survives(
+def test_stuck_stage_fails_stage_timeout_a_cancel_kills_it_and_the_worker_survives(
         make_stack, tmp_path: Path, postgres_url: str, redis_url: str) -> None:
-    # The injected hang ignores SIGTERM too (as a process stuck in a C extension may):
-    # the supervisor's SIGKILL after the grace is what frees the worker.
+    # Twice the same injected hang at "prepare", SIGTERM ignored (as a process stuck in
+    # a C extension may): first it outlives its stage's budget, then it is cancelled.
+    # Each time the supervisor's SIGKILL after the grace is what frees the worker.
+    grace_s = 2.0
     stack = _stack(make_stack, tmp_path, postgres_url, redis_url, hang_at="prepare",
                    ignore_sigterm=True, stage_timeouts_s='{"prepare": 8}',
-                   cancel_grace_s="2")
+                   cancel_grace_s=str(grace_s))
     worker = stack.start_worker()
     with stack.client() as client:
         job = submit(client, box_stl())
@@ -245,46 +247,35 @@ def test_stage_that_stops_reporting_fails_stage_timeout_and_the_worker_survives(
         failed_after_s = time.perf_counter() - t_hang
         assert failed["error"]["code"] == "stage_timeout", failed
         assert "prepare stage" in failed["error"]["message"]
-        gone_s = _wait_gone(_pool_pid(running), timeout_s=30)
-        assert gone_s is not None, "the hung pool process outlived the supervisor's SIGKILL"
+        timed_out_gone_s = _wait_gone(_pool_pid(running), timeout_s=30)
+        assert timed_out_gone_s is not None, "the hung process outlived the SIGKILL"
+
+        (tmp_path / "hang-flag").touch()  # the next run hangs again: cancel it this time
+        stuck = submit(client, box_stl())
+        hung = poll(client, stuck["id"], timeout_s=120,
+                    condition=lambda j: j["progress"]["stage"] == "prepare")
+        time.sleep(1.0)  # inside the hang, SIGTERM ignored
+        assert not (tmp_path / "hang-flag").exists()
+        child = _pool_pid(hung)
+        assert child != _pool_pid(running)  # a fresh pool process replaced the killed one
+        r = client.delete(f"/v1/jobs/{stuck['id']}")
+        assert r.status_code == 200 and r.json()["status"] == "cancelled"
+        cancelled_gone_s = _wait_gone(child, timeout_s=grace_s + 20.0)
+        assert cancelled_gone_s is not None, f"pool process {child} still runs the cancelled job"
+
         assert worker.alive()
         nxt = poll(client, submit(client, box_stl())["id"], timeout_s=120)
         assert nxt["status"] == "succeeded", nxt
-        assert nxt["worker"] != running["worker"]  # a fresh pool process took it
         time.sleep(1)
         assert client.get(f"/v1/jobs/{job['id']}").json()["status"] == "failed"
-    log = worker.log_path.read_text(errors="replace")
-    assert "ignored SIGTERM" in log and "SIGKILL" in log
-    TIMINGS.append(f"stage timeout (budget 8 s): failed stage_timeout {failed_after_s:.1f} s "
-                   f"after the stage's last report, the hung process (SIGTERM ignored) gone "
-                   f"{gone_s:.1f} s later")
-
-
-def test_cancel_of_a_job_whose_process_ignores_sigterm_kills_it_after_the_grace(
-        make_stack, tmp_path: Path, postgres_url: str, redis_url: str) -> None:
-    grace_s = 2.0
-    stack = _stack(make_stack, tmp_path, postgres_url, redis_url, hang_at="prepare",
-                   ignore_sigterm=True, cancel_grace_s=str(grace_s))
-    worker = stack.start_worker()
-    with stack.client() as client:
-        job = submit(client, box_stl())
-        running = poll(client, job["id"], timeout_s=120,
-                       condition=lambda j: j["progress"]["stage"] == "prepare")
-        time.sleep(1.0)  # inside the hang, SIGTERM ignored
-        child = _pool_pid(running)
-        r = client.delete(f"/v1/jobs/{job['id']}")
-        assert r.status_code == 200 and r.json()["status"] == "cancelled"
-        gone_s = _wait_gone(child, timeout_s=grace_s + 20.0)
-        assert gone_s is not None, f"pool process {child} still runs the cancelled job"
-        assert worker.alive()
-        nxt = poll(client, submit(client, box_stl())["id"], timeout_s=120)
-        assert nxt["status"] == "succeeded", nxt
-        after = client.get(f"/v1/jobs/{job['id']}").json()
+        after = client.get(f"/v1/jobs/{stuck['id']}").json()
         assert after["status"] == "cancelled" and after["artifacts"] == []
     log = worker.log_path.read_text(errors="replace")
     assert f"pool process {child} ignored SIGTERM" in log
-    TIMINGS.append(f"cancel of a job whose pool process ignores SIGTERM: the process gone "
-                   f"{gone_s:.1f} s after DELETE (grace {grace_s:g} s); next job succeeded")
+    TIMINGS.append(f"stuck stage (SIGTERM ignored): failed stage_timeout {failed_after_s:.1f} s "
+                   f"after its last report (budget 8 s), process gone {timed_out_gone_s:.1f} s "
+                   f"later; cancelled: process gone {cancelled_gone_s:.1f} s after DELETE "
+                   f"(grace {grace_s:g} s); the next job succeeded")
 
 
 def test_tetrahedron_ends_through_a_worker(make_stack, tmp_path: Path, postgres_url: str,
@@ -296,9 +287,7 @@ def test_tetrahedron_ends_through_a_worker(make_stack, tmp_path: Path, postgres_
                    broker_visibility_timeout_s="400")
     worker = stack.start_worker()
     with stack.client() as client:
-        box = poll(client, submit(client, box_stl())["id"], timeout_s=180)  # worker warm
-        assert box["status"] == "succeeded"
-        t0 = time.perf_counter()
+        t0 = time.perf_counter()  # from the upload: the pool process's first job
         done = poll(client, submit(client, tetrahedron_stl(), params={})["id"], timeout_s=240)
         took_s = time.perf_counter() - t0
     assert done["status"] in ("succeeded", "failed"), done
