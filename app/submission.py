@@ -156,16 +156,20 @@ def check_idempotency_key(value: str | None) -> str | None:
 def callback_for(settings: Settings, parts: dict[str, Part], key: KeyView | None) -> str | None:
     """The job's webhook target: the ``callback_url`` part, else the key's default."""
     url = parts["callback_url"].read_text().strip() if "callback_url" in parts else ""
-    return checked_callback(settings, url or (key.callback_url if key is not None else None))
+    return checked_callback(settings, url or (key.callback_url if key is not None else None),
+                            key)
 
 
-def checked_callback(settings: Settings, url: str | None) -> str | None:
-    """``url`` (None or empty: no webhook) checked against the service's webhook settings."""
+def checked_callback(settings: Settings, url: str | None, key: KeyView | None = None
+                     ) -> str | None:
+    """``url`` (None or empty: no webhook) checked against the service's webhook settings;
+    a key with a webhook secret of its own may have webhooks without the service's."""
     if not url:
         return None
-    if settings.webhook_secret is None:
+    if settings.webhook_secret is None and (key is None or key.webhook_secret is None):
         raise ApiError(422, "webhooks_not_configured", "This service sends no webhooks "
-                       "(TO2CAD_WEBHOOK_SECRET is not set); omit callback_url.")
+                       "(TO2CAD_WEBHOOK_SECRET is not set, and the API key has no webhook "
+                       "secret of its own); omit callback_url.")
     try:
         return check_callback_url(url, allow_private=settings.webhook_allow_private)
     except InvalidCallback as exc:
@@ -189,13 +193,14 @@ def fingerprint(parts: dict[str, Part]) -> str:
 
 def submit(runtime: Runtime, celery: Celery, idempotency: IdempotencyStore,
            parts: dict[str, Part], params: JobParams, *, tenant: str | None,
-           callback_url: str | None, idempotency_key: str | None) -> tuple[JobView, bool]:
+           callback_url: str | None, idempotency_key: str | None,
+           key_id: str | None = None) -> tuple[JobView, bool]:
     """Create the job, or find the one this Idempotency-Key made; (job, created)."""
     return create_once(
         runtime, idempotency, tenant, idempotency_key,
         fingerprint(parts) if idempotency_key is not None else "",
         lambda job_id: create_job(runtime, celery, parts, params, tenant=tenant,
-                                  callback_url=callback_url, job_id=job_id))
+                                  callback_url=callback_url, job_id=job_id, key_id=key_id))
 
 
 def create_once(runtime: Runtime, idempotency: IdempotencyStore, tenant: str | None,
@@ -250,11 +255,12 @@ def too_many_active(limit: int) -> ApiError:
 
 def insert_job(runtime: Runtime, params: dict[str, Any], inputs: dict[str, Any], *,
                job_id: str, tenant: str | None, callback_url: str | None,
-               parent_id: str | None = None) -> JobView:
+               parent_id: str | None = None, key_id: str | None = None) -> JobView:
     """The ledger row, within the tenant's active-job limit (exact under concurrency)."""
     try:
         return runtime.ledger.create(params, inputs, job_id=job_id, tenant=tenant,
                                      callback_url=callback_url, parent_id=parent_id,
+                                     key_id=key_id,
                                      active_limit=runtime.settings.max_active_jobs_per_tenant)
     except ActiveLimitReached as exc:
         raise too_many_active(exc.limit) from exc
@@ -262,7 +268,7 @@ def insert_job(runtime: Runtime, params: dict[str, Any], inputs: dict[str, Any],
 
 def create_job(runtime: Runtime, celery: Celery, parts: dict[str, Part], params: JobParams, *,
                tenant: str | None = None, callback_url: str | None = None,
-               job_id: str | None = None) -> JobView:
+               job_id: str | None = None, key_id: str | None = None) -> JobView:
     """Store the parts, insert the job row, enqueue the task (undoing all on failure)."""
     job_id = job_id or new_job_id()
     files: dict[str, str] = {}
@@ -280,7 +286,7 @@ def create_job(runtime: Runtime, celery: Celery, parts: dict[str, Part], params:
                                                   parts[part_name].path, move=True)
                 files[role] = stored.name
         job = insert_job(runtime, params.model_dump(mode="json"), inputs, job_id=job_id,
-                         tenant=tenant, callback_url=callback_url)
+                         tenant=tenant, callback_url=callback_url, key_id=key_id)
         created = True
         try:
             enqueue_reconstruct(celery, job_id)

@@ -20,6 +20,7 @@ from fastapi import Request
 
 from app.errors import ApiError
 from app.submission import checked_callback, create_once, insert_job
+from jobs.keys import KeyView
 from jobs.ledger import JobView, new_job_id
 from jobs.limits import IdempotencyStore
 from jobs.params import InvalidParams, JobParams, validate_params
@@ -106,9 +107,10 @@ def check_parent(parent: JobView) -> None:
                        f"{parent.status.value}; a variant needs a job that succeeded.")
 
 
-def variant_callback(settings: Settings, parent: JobView, requested: str | None) -> str | None:
+def variant_callback(settings: Settings, parent: JobView, requested: str | None,
+                     key: KeyView | None = None) -> str | None:
     """The variant's webhook target: the body's ``callback_url``, else the parent's."""
-    return checked_callback(settings, (requested or "").strip() or parent.callback_url)
+    return checked_callback(settings, (requested or "").strip() or parent.callback_url, key)
 
 
 def variant_fingerprint(parent_id: str, params: JobParams, callback_url: str | None) -> str:
@@ -119,19 +121,20 @@ def variant_fingerprint(parent_id: str, params: JobParams, callback_url: str | N
 
 def submit_variant(runtime: Runtime, celery: Celery, idempotency: IdempotencyStore,
                    parent: JobView, params: JobParams, *, tenant: str | None,
-                   callback_url: str | None, idempotency_key: str | None
-                   ) -> tuple[JobView, bool]:
+                   callback_url: str | None, idempotency_key: str | None,
+                   key_id: str | None = None) -> tuple[JobView, bool]:
     """Create the variant job, or find the one this Idempotency-Key made; (job, created)."""
     return create_once(
         runtime, idempotency, tenant, idempotency_key,
         variant_fingerprint(parent.id, params, callback_url),
         lambda job_id: create_variant(runtime, celery, parent, params, tenant=tenant,
-                                      callback_url=callback_url, job_id=job_id))
+                                      callback_url=callback_url, job_id=job_id,
+                                      key_id=key_id))
 
 
 def create_variant(runtime: Runtime, celery: Celery, parent: JobView, params: JobParams, *,
-                   tenant: str | None, callback_url: str | None, job_id: str | None = None
-                   ) -> JobView:
+                   tenant: str | None, callback_url: str | None, job_id: str | None = None,
+                   key_id: str | None = None) -> JobView:
     """Insert the variant's row (inputs pointing at the source job) and enqueue it."""
     job_id = job_id or new_job_id()
     source = parent.inputs.get("source_job") or parent.id
@@ -140,7 +143,8 @@ def create_variant(runtime: Runtime, celery: Celery, parent: JobView, params: Jo
               "filenames": dict(parent.inputs.get("filenames", {})),
               "source_job": source}
     job = insert_job(runtime, params.model_dump(mode="json"), inputs, job_id=job_id,
-                     tenant=tenant, callback_url=callback_url, parent_id=parent.id)
+                     tenant=tenant, callback_url=callback_url, parent_id=parent.id,
+                     key_id=key_id)
     try:
         enqueue_reconstruct(celery, job_id)
     except Exception as exc:

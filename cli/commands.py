@@ -37,15 +37,16 @@ def migrate() -> int:
 
 def keys(args: argparse.Namespace) -> int:
     """``to2cad keys create|list|revoke`` against the configured ledger."""
-    from jobs.keys import InvalidTenant, KeyStore
+    from jobs.keys import InvalidTenant, InvalidWebhookSecret, KeyStore
     from jobs.runtime import open_runtime
     from jobs.settings import get_settings
 
     store = KeyStore(open_runtime(get_settings()).ledger.engine)
     if args.keys_command == "create":
         try:
-            record, key = store.create(args.tenant, callback_url=args.callback_url)
-        except InvalidTenant as exc:
+            record, key = store.create(args.tenant, callback_url=args.callback_url,
+                                       webhook_secret=args.webhook_secret)
+        except (InvalidTenant, InvalidWebhookSecret) as exc:
             _error(str(exc))
             return EXIT_INVALID_INPUT
         print(f"created key {record.id} for tenant {record.tenant}; it is shown only once:")
@@ -54,8 +55,9 @@ def keys(args: argparse.Namespace) -> int:
     if args.keys_command == "list":
         for item in store.list():
             state = f"revoked {item.revoked_at:%Y-%m-%dT%H:%M:%SZ}" if item.revoked_at else "active"
+            secret = "own webhook secret" if item.webhook_secret else "service webhook secret"
             print(f"{item.id}\t{item.tenant}\t{item.created_at:%Y-%m-%dT%H:%M:%SZ}\t{state}"
-                  f"\t{item.callback_url or '-'}")
+                  f"\t{item.callback_url or '-'}\t{secret}")
         return EXIT_OK
     if store.revoke(args.key_id):
         print(f"revoked {args.key_id}")

@@ -142,6 +142,9 @@ def build_parser() -> argparse.ArgumentParser:
     create.add_argument("--tenant", required=True, help="the tenant the key belongs to")
     create.add_argument("--callback-url", default=None,
                         help="default webhook of its jobs (default: none)")
+    create.add_argument("--webhook-secret", default=None,
+                        help="HMAC key signing its jobs' webhooks, at least 16 characters "
+                             "(default: TO2CAD_WEBHOOK_SECRET)")
     keys_sub.add_parser("list", help="key ids, tenants, state (never the keys)")
     revoke = keys_sub.add_parser("revoke", help="revoke a key by its id")
     revoke.add_argument("key_id", help="the id `keys create` or `keys list` printed")

@@ -12,7 +12,7 @@ from __future__ import annotations
 import hashlib
 import re
 import secrets
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime
 from typing import Any
 
@@ -30,6 +30,14 @@ class InvalidTenant(ValueError):
     pass
 
 
+#: shortest per-key webhook secret (as TO2CAD_WEBHOOK_SECRET)
+MIN_WEBHOOK_SECRET = 16
+
+
+class InvalidWebhookSecret(ValueError):
+    pass
+
+
 @dataclass(frozen=True)
 class KeyView:
     id: str
@@ -37,6 +45,8 @@ class KeyView:
     callback_url: str | None
     created_at: datetime
     revoked_at: datetime | None
+    #: the key's own webhook secret (None: the service-wide one); never shown
+    webhook_secret: str | None = field(default=None, repr=False)
 
     @property
     def is_revoked(self) -> bool:
@@ -49,7 +59,8 @@ def hash_key(key: str) -> str:
 
 def _view(row: Any) -> KeyView:
     """The view of an ``ApiKey`` (ORM object or Core row: the same attribute names)."""
-    return KeyView(row.id, row.tenant, row.callback_url, row.created_at, row.revoked_at)
+    return KeyView(row.id, row.tenant, row.callback_url, row.created_at, row.revoked_at,
+                   row.webhook_secret)
 
 
 class KeyStore:
@@ -61,14 +72,21 @@ class KeyStore:
         #: keys are revoked, never deleted: once one exists, every later answer is True
         self._some_exist = False
 
-    def create(self, tenant: str, *, callback_url: str | None = None) -> tuple[KeyView, str]:
-        """A new key of ``tenant``: its record and the key itself (never stored)."""
+    def create(self, tenant: str, *, callback_url: str | None = None,
+               webhook_secret: str | None = None) -> tuple[KeyView, str]:
+        """A new key of ``tenant``: its record and the key itself (never stored).
+
+        ``webhook_secret``: the HMAC key of its jobs' webhooks (default: the service's)."""
         if not _TENANT.fullmatch(tenant):
             raise InvalidTenant(f"invalid tenant name {tenant!r} (letters, digits, _ . -)")
+        if webhook_secret is not None and (len(webhook_secret) < MIN_WEBHOOK_SECRET
+                                           or not webhook_secret.isprintable()):
+            raise InvalidWebhookSecret(f"a webhook secret needs at least {MIN_WEBHOOK_SECRET} "
+                                       "printable characters")
         key_id = secrets.token_hex(6)
         key = f"{KEY_PREFIX}{key_id}_{secrets.token_urlsafe(32)}"
         row = ApiKey(id=key_id, tenant=tenant, key_hash=hash_key(key), callback_url=callback_url,
-                     created_at=utcnow(), revoked_at=None)
+                     created_at=utcnow(), revoked_at=None, webhook_secret=webhook_secret)
         with self._sessions() as session, session.begin():
             session.add(row)
         return _view(row), key
@@ -98,6 +116,11 @@ class KeyStore:
             row = conn.execute(_BY_HASH, {"h": hash_key(key)}).first()
             return _view(row) if row is not None else None
 
+    def webhook_secret(self, key_id: str) -> str | None:
+        """The key's own webhook secret, or None (no such key, or none of its own)."""
+        with self.engine.connect() as connection:
+            return connection.execute(_SECRET_OF, {"id": key_id}).scalar()
+
     def any_exist(self, *, connection: Connection | None = None) -> bool:
         if not self._some_exist:
             with connected(self.engine, connection) as conn:
@@ -108,3 +131,4 @@ class KeyStore:
 _KEYS = ApiKey.__table__
 _BY_HASH = select(_KEYS).where(_KEYS.c.key_hash == bindparam("h"))
 _ANY_KEY = select(_KEYS.c.id).limit(1)
+_SECRET_OF = select(_KEYS.c.webhook_secret).where(_KEYS.c.id == bindparam("id"))

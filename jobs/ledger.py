@@ -80,6 +80,8 @@ class JobView:
     requeues: int = 0
     deliveries: tuple[DeliveryView, ...] = field(default=())
     parent_id: str | None = None
+    #: the API key that submitted the job (None: submitted without keys)
+    key_id: str | None = None
 
 
 @dataclass(frozen=True)
@@ -151,7 +153,7 @@ def _view(job: Any, artifacts: Sequence[Any] | None = None,
         requeues=job.requeues or 0,
         deliveries=tuple(DeliveryView(d.attempt, d.url, d.at, d.status_code, d.error, d.seconds)
                          for d in deliveries),
-        parent_id=job.parent_id,
+        parent_id=job.parent_id, key_id=job.key_id,
     )
 
 
@@ -235,7 +237,8 @@ class Ledger:
 
     def create(self, params: dict[str, Any], inputs: dict[str, Any], *, job_id: str | None = None,
                tenant: str | None = None, callback_url: str | None = None,
-               parent_id: str | None = None, active_limit: int = 0) -> JobView:
+               parent_id: str | None = None, active_limit: int = 0,
+               key_id: str | None = None) -> JobView:
         """Insert a queued job; with ``active_limit`` only if the tenant then has at most
         that many queued or running jobs, else :class:`ActiveLimitReached`.
 
@@ -250,6 +253,7 @@ class Ledger:
             id=job_id or new_job_id(), status=JobStatus.QUEUED.value, stage=None, fraction=0.0,
             params=params, inputs=inputs, attempts=0, created_at=now, updated_at=now,
             tenant=tenant, callback_url=callback_url, requeues=0, parent_id=parent_id,
+            key_id=key_id,
         )
         with self._session() as session:
             if active_limit and self.engine.dialect.name == "postgresql":

@@ -80,6 +80,8 @@ class Job(Base):
     requeues: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
     #: a variant job's parent (the job whose stored analysis it reuses); None otherwise
     parent_id: Mapped[str | None] = mapped_column(String(32), index=True)
+    #: the API key that submitted the job (its webhook secret signs the deliveries)
+    key_id: Mapped[str | None] = mapped_column(String(16))
 
     artifacts: Mapped[list[Artifact]] = relationship(
         back_populates="job", cascade="all, delete-orphan", passive_deletes=True,
@@ -154,6 +156,9 @@ class ApiKey(Base):
     callback_url: Mapped[str | None] = mapped_column(Text)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime())
     revoked_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+    #: HMAC key of the webhooks of this key's jobs (None: TO2CAD_WEBHOOK_SECRET); kept in
+    #: clear like that setting, because the worker must sign with it
+    webhook_secret: Mapped[str | None] = mapped_column(Text)
 
 
 class IdempotencyKey(Base):

@@ -15,6 +15,7 @@ import logging
 from celery import Task
 
 from jobs.jobjson import job_json
+from jobs.keys import KeyStore
 from jobs.logs import job_logger
 from jobs.queue import enqueue_webhook
 from jobs.tasks import WEBHOOK_TASK
@@ -35,8 +36,11 @@ def deliver_webhook(self: Task, job_id: str, attempt: int = 1) -> None:
         return
     if any(d.ok for d in job.deliveries) or any(d.attempt >= attempt for d in job.deliveries):
         return  # delivered already, or a duplicate message of this attempt
-    if settings.webhook_secret is None:
-        jlog.warning("webhook not sent: TO2CAD_WEBHOOK_SECRET is not set")
+    # the submitting key's own secret, else the service-wide one
+    secret = (KeyStore(rt.ledger.engine).webhook_secret(job.key_id) if job.key_id else None
+              ) or settings.webhook_secret
+    if secret is None:
+        jlog.warning("webhook not sent: TO2CAD_WEBHOOK_SECRET is not set (nor a key secret)")
         return
     try:
         url = check_callback_url(job.callback_url, allow_private=settings.webhook_allow_private)
@@ -47,7 +51,7 @@ def deliver_webhook(self: Task, job_id: str, attempt: int = 1) -> None:
         return
     body = job_json(job, settings.public_url or "",
                     webhook_max_attempts=settings.webhook_max_attempts).model_dump_json()
-    result = deliver(url, body.encode(), secret=settings.webhook_secret,
+    result = deliver(url, body.encode(), secret=secret,
                      event=f"job.{job.status.value}", delivery_id=f"{job_id}.{attempt}",
                      timeout_s=settings.webhook_timeout_s)
     rt.ledger.record_delivery(job_id, attempt, url, status_code=result.status_code,

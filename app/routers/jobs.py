@@ -79,7 +79,8 @@ async def submit_job(
         callback = await run_in_threadpool(callback_for, settings, parts, caller.key)
         job, created = await run_in_threadpool(
             submit, runtime, celery, request.app.state.idempotency, parts, params,
-            tenant=caller.tenant, callback_url=callback, idempotency_key=key)
+            tenant=caller.tenant, callback_url=callback, idempotency_key=key,
+            key_id=caller.key.id if caller.key is not None else None)
     return _accepted(request, response, job, created)
 
 
@@ -136,10 +137,11 @@ async def submit_variant_job(
     changes, requested_callback = parse_variant_body(raw)
     check_parent(parent)
     params = variant_params(parent, changes)
-    callback = variant_callback(runtime.settings, parent, requested_callback)
+    callback = variant_callback(runtime.settings, parent, requested_callback, caller.key)
     job, created = await run_in_threadpool(
         submit_variant, runtime, celery, request.app.state.idempotency, parent, params,
-        tenant=caller.tenant, callback_url=callback, idempotency_key=key)
+        tenant=caller.tenant, callback_url=callback, idempotency_key=key,
+        key_id=caller.key.id if caller.key is not None else None)
     return _accepted(request, response, job, created)
 
 

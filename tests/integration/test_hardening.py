@@ -161,3 +161,37 @@ def test_private_callback_targets_are_refused(
         assert r.status_code == 422 and r.json()["error"]["code"] == "invalid_callback_url", url
     assert httpx.get(f"{stack.base_url}/v1/jobs").json()["total"] == 0
     time.sleep(0)
+
+
+def test_a_keys_own_webhook_secret_signs_its_jobs_deliveries(
+        make_stack, tmp_path: Path, fresh_postgres_url: str, redis_url: str) -> None:
+    """Issue 17: a key made with ``--webhook-secret`` has its jobs' webhooks signed with
+    that secret; a key without one falls back to TO2CAD_WEBHOOK_SECRET."""
+    own_secret = "acme-own-webhook-secret-42"
+    env = _env(tmp_path, fresh_postgres_url, redis_url, webhook_secret=WEBHOOK_SECRET,
+               webhook_allow_private="1")
+    stack: Stack = make_stack(env, [*TO2CAD, "api"])
+    stack.start_api()
+    with WebhookReceiver() as receiver:
+        own = create_key(env, "acme", "--webhook-secret", own_secret)
+        shared = create_key(env, "globex")
+        assert "own webhook secret" in keys_command(env, "list").stdout
+        assert own_secret not in keys_command(env, "list").stdout
+        jobs = {}
+        for name, key in (("own", own), ("shared", shared)):
+            jobs[name] = _post(stack.base_url, key, callback_url=receiver.url).json()["id"]
+            r = httpx.delete(f"{stack.base_url}/v1/jobs/{jobs[name]}",
+                             headers={"X-API-Key": key})  # cancelled while queued: a webhook
+            assert r.status_code == 200 and r.json()["status"] == "cancelled"
+        stack.start_worker()
+        receiver.wait_for(2, timeout_s=240)
+        from jobs.webhooks import verify
+
+        signed = {}
+        for headers, body, _ in receiver.received:
+            job_id = json.loads(body)["id"]
+            ts, signature = headers["x-to2cad-timestamp"], headers["x-to2cad-signature"]
+            signed[job_id] = (verify(own_secret, ts, body, signature),
+                              verify(WEBHOOK_SECRET, ts, body, signature))
+    assert signed[jobs["own"]] == (True, False)
+    assert signed[jobs["shared"]] == (False, True)

@@ -171,3 +171,30 @@ def test_huge_list_offset_is_a_422_not_a_500(client: TestClient) -> None:
     # found by schemathesis: the offset overflowed SQLite's INTEGER
     assert _code(client.get("/v1/jobs", params={"offset": 2**63}), 422) == "invalid_request"
     assert client.get("/v1/jobs", params={"offset": 2**31 - 1}).json()["items"] == []
+
+
+def test_a_key_with_its_own_webhook_secret_may_have_webhooks_without_the_services(
+        tmp_path: Path) -> None:
+    """No TO2CAD_WEBHOOK_SECRET: a callback is refused for a key without a secret of its
+    own and accepted (the job remembering its key) for a key with one."""
+    from jobs.keys import InvalidWebhookSecret
+
+    settings = Settings(data_dir=tmp_path / "data", log_level="WARNING",
+                        webhook_allow_private=True)
+    with TestClient(create_app(settings)) as c:
+        keys = KeyStore(c.app.state.runtime.ledger.engine)  # type: ignore[attr-defined]
+        with pytest.raises(InvalidWebhookSecret):
+            keys.create("acme", webhook_secret="short")
+        plain_view, plain = keys.create("acme")
+        own_view, own = keys.create("acme", webhook_secret="a-secret-of-its-own-0123")
+        assert "a-secret-of-its-own" not in repr(own_view)
+        assert keys.webhook_secret(own_view.id) == "a-secret-of-its-own-0123"
+        assert keys.webhook_secret(plain_view.id) is None
+        form = {"callback_url": "http://127.0.0.1:9/hook"}
+        files = {"file": ("box.stl", box_stl())}
+        r = c.post("/v1/jobs", files=files, data=form, headers={"X-API-Key": plain})
+        assert r.status_code == 422 and r.json()["error"]["code"] == "webhooks_not_configured"
+        r = c.post("/v1/jobs", files=files, data=form, headers={"X-API-Key": own})
+        assert r.status_code == 202, r.text
+        job = c.app.state.runtime.ledger.get(r.json()["id"])  # type: ignore[attr-defined]
+        assert job.key_id == own_view.id and job.callback_url == form["callback_url"]
