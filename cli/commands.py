@@ -78,6 +78,7 @@ def api(host: str, port: int, *, graceful_shutdown_s: int = API_GRACEFUL_SHUTDOW
     from uvicorn.config import STARTUP_FAILURE
 
     from app.main import create_app
+    from app.server import JsonErrorH11Protocol
     from jobs.runtime import open_runtime
     from jobs.settings import get_settings
 
@@ -90,6 +91,7 @@ def api(host: str, port: int, *, graceful_shutdown_s: int = API_GRACEFUL_SHUTDOW
     settings = get_settings()
     open_runtime(settings)  # migrate before accepting connections
     server = Server(uvicorn.Config(create_app(settings), host=host, port=port,
+                                   http=JsonErrorH11Protocol,
                                    log_level=settings.log_level.lower(),
                                    timeout_graceful_shutdown=graceful_shutdown_s))
     try:

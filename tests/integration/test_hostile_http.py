@@ -201,3 +201,38 @@ def _count_active(live: LiveApi) -> int:
     with live.connection() as conn:
         listing = conn.request(http_request("GET", "/v1/jobs?status=queued")).json()
     return int(listing["total"])
+
+
+_HOST = b"Host: 127.0.0.1\r\n"
+_UPLOAD = _HOST + b"Content-Type: multipart/form-data; boundary=b\r\n"
+#: issue 17, F10: requests the HTTP parser itself refuses, before or while the app reads
+MALFORMED = {
+    "Content-Length not a number": b"POST /v1/jobs HTTP/1.1\r\n" + _UPLOAD
+    + b"Content-Length: abc\r\n\r\n",
+    "negative Content-Length": b"POST /v1/jobs HTTP/1.1\r\n" + _UPLOAD
+    + b"Content-Length: -5\r\n\r\n",
+    "two different Content-Lengths": b"POST /v1/jobs HTTP/1.1\r\n" + _UPLOAD
+    + b"Content-Length: 5\r\nContent-Length: 7\r\n\r\nhello",
+    "chunk size not hex": b"POST /v1/jobs HTTP/1.1\r\n" + _UPLOAD
+    + b"Transfer-Encoding: chunked\r\n\r\nzz\r\nhello\r\n0\r\n\r\n",
+    "chunked broken after a chunk (the app reading)": b"POST /v1/jobs HTTP/1.1\r\n" + _UPLOAD
+    + b"Transfer-Encoding: chunked\r\n\r\n5\r\n--b\r\n\r\nxyz\r\n",
+    "non-UTF-8 request line": b"GET /v1/jobs/\xff\xfe HTTP/1.1\r\n" + _HOST + b"\r\n",
+    "NUL in a header": b"GET /v1/jobs HTTP/1.1\r\n" + _HOST + b"X-API-Key: a\x00b\r\n\r\n",
+    "NUL in the request line": b"GET /v1/jobs\x00 HTTP/1.1\r\n" + _HOST + b"\r\n",
+    "not HTTP at all (TLS hello)": b"\x16\x03\x01\x02\x00\x01\x00\x01\xfc\x03\x03\r\n\r\n",
+}
+
+
+@pytest.mark.parametrize("case", sorted(MALFORMED))
+def test_malformed_http_is_a_json_400_then_the_connection_closes(live: LiveApi,
+                                                                 case: str) -> None:
+    with live.connection() as conn:
+        response = conn.request(MALFORMED[case])
+        assert response.status == 400, (case, response.body)
+        assert response.headers["content-type"] == "application/json"
+        assert response.error_code == "malformed_http" and response.json()["error"]["message"]
+        assert response.headers["connection"] == "close"
+        assert conn.is_closed_by_server()  # the framing is lost: nothing after it is read
+    with live.connection() as conn:  # and the server serves the next connection
+        assert conn.request(http_request("GET", "/healthz")).status == 200
