@@ -59,6 +59,9 @@ ERROR_CODES: dict[str, tuple[int, str]] = {
     "parent_not_succeeded": (409, "a variant of a job that has not succeeded"),
     "not_ready": (503, "/readyz: the database, the broker or the storage is unusable"),
     "not_found": (404, "no such route or static file"),
+    "malformed_http": (400, "the HTTP server could not parse the request (bad Content-Length, "
+                            "broken chunked framing, NUL or non-UTF-8 bytes in the request "
+                            "line or a header); the connection is closed"),
     "method_not_allowed": (405, "the route does not take this method"),
     # the mesh checks at the door (pipeline.ingest.stl), for file, design_space, non_design
     "unsupported_format": (415, "the file is no STL (binary or ASCII)"),
