@@ -37,7 +37,7 @@ def test_every_code_the_app_raises_is_documented_with_its_status() -> None:
             assert ERROR_CODES[code][0] == INVALID_INPUT_STATUS.get(code, 422), code
     routed = {c for codes in [*ROUTE_ERRORS.values(), *OTHER_ROUTE_ERRORS.values()]
               for c in codes} | set(codes_of("get", "/v1/jobs"))
-    unused = set(ERROR_CODES) - routed - {"not_found", "method_not_allowed"}
+    unused = set(ERROR_CODES) - routed - {"not_found", "method_not_allowed", "malformed_http"}
     assert not unused, f"documented codes no route answers: {unused}"
 
 
