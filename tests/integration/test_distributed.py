@@ -7,6 +7,7 @@ PostgreSQL database.
 
 from __future__ import annotations
 
+import os
 import time
 import uuid
 from pathlib import Path
@@ -19,10 +20,14 @@ from tests.integration.samples import box_stl
 
 pytestmark = pytest.mark.integration
 
-#: Short enough for the re-delivery test to finish in about two minutes, long
-#: enough for the knuckle (~20 s on two busy cores) to finish within the soft limit.
-LIMITS = {"task_soft_time_limit_s": "50", "task_hard_time_limit_s": "55",
-          "broker_visibility_timeout_s": "60"}
+#: Generous: the knuckle takes ~20 s on an idle machine and 50-100 s on two loaded cores
+#: (a 50 s soft limit failed these tests at load 7). Re-delivery after a SIGKILL does not
+#: wait for the visibility timeout: the watchdog re-queues a running job whose heartbeat
+#: is older than the heartbeat timeout (30 s) whatever the queue holds.
+LIMITS = {"task_soft_time_limit_s": "300", "task_hard_time_limit_s": "320",
+          "broker_visibility_timeout_s": "400", "heartbeat_timeout_s": "30"}
+#: the fault-injection hook of tests/integration/test_faults.py (a test-only sitecustomize)
+FAULT_INJECTION = Path(__file__).parent / "faultinject"
 
 
 def _stack(make_stack, tmp_path: Path, postgres_url: str, redis_url: str) -> Stack:  # type: ignore[no-untyped-def]
@@ -62,7 +67,7 @@ def test_sigkilled_worker_job_is_redelivered_and_succeeds(
         time.sleep(1)
         assert client.get(f"/v1/jobs/{job['id']}").json()["status"] == "running"
         stack.start_worker()
-        done = poll(client, job["id"], timeout_s=150)
+        done = poll(client, job["id"], timeout_s=600)
     assert done["status"] == "succeeded", done
     assert done["attempts"] == 2 and done["worker"] != running["worker"]
     names = [a["name"] for a in done["artifacts"]]
@@ -102,17 +107,26 @@ def test_cancel_really_stops_the_running_task(make_stack, tmp_path: Path, postgr
 
 
 def test_time_limit_fails_the_job_and_the_worker_survives(
-        make_stack, tmp_path: Path, postgres_url: str, redis_url: str, knuckle_stl: Path) -> None:
+        make_stack, tmp_path: Path, postgres_url: str, redis_url: str) -> None:
+    """A job over the soft limit fails time_limit_exceeded and the same worker runs the
+    next one. The first job hangs in ingest by the test-only hook (deterministic: a
+    corpus job against a tight limit raced the machine's load), the second is a box
+    (a few seconds idle, 20-40 s on two loaded cores) well within 60 s."""
+    flag = tmp_path / "hang-flag"
+    flag.touch()
     env = service_env(data_dir=str(tmp_path / "data"), database_url=postgres_url,
                       broker_url=redis_url, queue_name=f"to2cad-test-{uuid.uuid4().hex[:8]}",
-                      task_soft_time_limit_s="12", task_hard_time_limit_s="15",
-                      broker_visibility_timeout_s="30")
+                      task_soft_time_limit_s="60", task_hard_time_limit_s="65",
+                      broker_visibility_timeout_s="120")
+    env.update(FAULT_HANG_AT="ingest", FAULT_HANG_FLAG=str(flag), FAULT_IGNORE_SIGTERM="0",
+               PYTHONPATH=os.pathsep.join([str(FAULT_INJECTION), env.get("PYTHONPATH", "")]))
     stack: Stack = make_stack(env, [*TO2CAD, "api"])
     stack.start_api()
     worker = stack.start_worker()
     with stack.client() as client:
-        job = poll(client, submit(client, knuckle_stl)["id"], {"failed"}, timeout_s=60)
+        job = poll(client, submit(client, box_stl())["id"], {"failed"}, timeout_s=240)
         assert job["error"]["code"] == "time_limit_exceeded", job
+        assert not flag.exists()  # it was the hook's hang that ran over the limit
         assert worker.alive()
-        box = submit(client, box_stl())  # a few seconds: well within the limit
-        assert poll(client, box["id"], timeout_s=60)["status"] == "succeeded"
+        box = submit(client, box_stl())
+        assert poll(client, box["id"], timeout_s=240)["status"] == "succeeded"
