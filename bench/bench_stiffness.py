@@ -143,6 +143,7 @@ def speed_rows() -> list[dict]:
     from pipeline.export.fea.surface import surface_tet_mesh
     from pipeline.ingest.loadcase import parse_load_case
     from pipeline.kernels.blas import blas_threads
+    from pipeline.verify.extras import proposal_surface
     from pipeline.verify.stiffness import static_analysis
 
     sys.path.insert(0, str(REPO / "tests" / "unit" / "pipeline"))
@@ -158,7 +159,8 @@ def speed_rows() -> list[dict]:
                        "force_N": [0, 0, -1000.0]}],
             "material": {"E_MPa": 70_000.0, "nu": 0.3}}).encode())
         t0 = time.perf_counter()
-        mesh = surface_tet_mesh(weld(box_triangles(size)), element_size_mm=h)
+        surface = proposal_surface(weld(box_triangles(size)), h)  # edges split to ~h
+        mesh = surface_tet_mesh(surface, element_size_mm=h)
         mesh_s = time.perf_counter() - t0
         with blas_threads(1):
             r = static_analysis(np.asarray(mesh.nodes), np.asarray(mesh.tets), case)
