@@ -70,13 +70,15 @@ def ingest(
     n_file = int(len(triangles))
     welded = weld(triangles)
     voxels = None
-    if not edge_stats(welded.faces).is_closed_oriented:
+    welded_edges = edge_stats(welded.faces)
+    if not welded_edges.is_closed_oriented:
         # a voxel-face soup (pytopo3d, ToOptix) is rebuilt from its cells, exactly
         voxels = rebuild_voxel_soup(triangles)
         if voxels is not None:
-            welded = voxels.mesh
+            welded, welded_edges = voxels.mesh, edge_stats(voxels.mesh.faces)
     del triangles  # the largest array of the stage (72 bytes a triangle)
     cleaned, n_degenerate, n_duplicate = drop_bad_faces(welded)
+    nothing_dropped = cleaned is welded  # drop_bad_faces returns its input when so
     del welded
     if cleaned.n_faces == 0:
         raise InvalidInput("Every face of the mesh is degenerate.", code="degenerate_mesh")
@@ -101,9 +103,11 @@ def ingest(
             f"dropped {len(dropped)} island(s) below {params.min_island_volume_fraction:.3%} "
             f"of the volume ({sum(b.volume_mm3 for b in dropped):.4g} mm^3 in all)"
         )
-    edges = edge_stats(mesh.faces)
+    # the welded mesh's counts when nothing was dropped since (the common case): one
+    # edge pass per ingest, not two
+    edges = welded_edges if nothing_dropped and mesh is cleaned else edge_stats(mesh.faces)
     report = {
-        "format": _extension(filename) or "stl",
+        "format": extension(filename) or "stl",
         "units": Units(params.units).value,
         "scale_to_mm": scale,
         "n_triangles_file": n_file,
@@ -134,7 +138,7 @@ def load_triangles(
     data: bytes | memoryview, filename: str, *, max_triangles: int = MAX_TRIANGLES_DEFAULT
 ) -> np.ndarray:
     """(m, 3, 3) float64 triangle corners (file units) from STL/OBJ/PLY/OFF/3MF bytes."""
-    ext = _extension(filename)
+    ext = extension(filename)
     if ext not in TRIMESH_FORMATS:
         return read_stl(data, max_triangles=max_triangles)
     return read_trimesh_format(data, ext, max_triangles=max_triangles)
@@ -185,7 +189,3 @@ def _voxel_warning(voxels: VoxelRebuild) -> str:
                  f"edge welded with quarter-cell fillers (+{voxels.filler_volume_mm3:.4g} "
                  f"mm^3, {share:.2f} % of the volume)")
     return text
-
-
-def _extension(filename: str) -> str:
-    return extension(filename)
