@@ -37,6 +37,10 @@ UNIFY_ANGULAR_TOLERANCE_RAD: float = 1e-6
 #: Tessellation of the STEP shape for distance checks: linear deflection as a
 #: fraction of the bbox diagonal (planar faces tessellate exactly anyway).
 TESSELLATION_DEFLECTION_FRACTION: float = 1e-3
+#: Relative precision of every B-Rep volume (BRepGProp's adaptive integration, per
+#: face): the default non-adaptive rule gave -1.90 % where eps = 1e-6 gave -1.25 % on a
+#: 51-face B-spline solid.
+VOLUME_INTEGRATION_EPS: float = 1e-6
 #: Tessellation angular deflection (radians).
 TESSELLATION_ANGULAR_DEFLECTION_RAD: float = 0.5
 

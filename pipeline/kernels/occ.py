@@ -75,6 +75,7 @@ from pipeline.tolerances import (
     TESSELLATION_ANGULAR_DEFLECTION_RAD,
     UNIFY_ANGULAR_TOLERANCE_RAD,
     UNIFY_LINEAR_TOLERANCE_MM,
+    VOLUME_INTEGRATION_EPS,
 )
 
 __all__ = [
@@ -337,10 +338,12 @@ def face_area(face: Any) -> float:
     return float(props.Mass())
 
 
-def shape_volume(shape: TopoDS_Shape) -> float:
-    """Volume in mm^3 (GProp); negative for an inside-out solid."""
+def shape_volume(shape: TopoDS_Shape, *, eps: float = VOLUME_INTEGRATION_EPS) -> float:
+    """Volume in mm^3, negative for an inside-out solid: BRepGProp's adaptive Gauss
+    integration to the relative precision ``eps`` per face (the default, non-adaptive
+    integration was 0.65 % off on a 51-face B-spline solid, DESIGN §5)."""
     props = GProp_GProps()
-    BRepGProp.VolumeProperties_s(shape, props)
+    BRepGProp.VolumeProperties_s(shape, props, eps)
     return float(props.Mass())
 
 
