@@ -539,7 +539,8 @@ def medial_only(data: bytes, filename: str, params_kwargs: dict[str, Any], *,
 def compile_kernels() -> float:
     """Run the shrinking-ball MAT, the ideal-geometry region growing, the union-of-balls
     splat, the voxel rebuild of a tessellation, the point–triangle distance, the
-    compiled mesh core (weld, clean-up, bodies, edges, unique rows, volumes), the MAT
+    compiled mesh core (weld, clean-up, bodies, edges, unique rows, volumes), the
+    face-crossing test, the MAT
     remesh's edge collapse once on a small sphere and the stiffness check's element
     kernels on one tet; returns the seconds it took."""
     import trimesh
@@ -584,6 +585,11 @@ def compile_kernels() -> float:
     unique_ints(mesh.faces[:, 0])
     unique_int_rows(mesh.faces)
     unique_int_rows(np.array([[np.iinfo(np.int64).min, 0], [np.iinfo(np.int64).max, 1]]))
+    from pipeline.core.crossings import crossing_pairs
+
+    # the face-crossing gate's BVH: the sphere against a shifted copy of itself
+    crossing_pairs(Mesh(np.concatenate([vertices, vertices + 5.0]),
+                        np.concatenate([mesh.faces, mesh.faces + len(vertices)])))
     from pipeline.medial.collapse import collapse_short_edges
 
     # the MAT remesh's sliver collapse: an edge of the sphere's is shorter than this

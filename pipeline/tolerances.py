@@ -50,6 +50,21 @@ GATE_MAX_VOLUME_DEVIATION_PCT: float = 3.0
 #: Maximum p95 two-sided distance in percent of the input bbox diagonal.
 GATE_MAX_P95_PCT_DIAG: float = 1.0
 
+#: Face crossings (the ``no_face_crossings`` gate): crossing triangles of two faces
+#: that reach no farther than this fraction of the tessellation's deflection from the
+#: boundary the faces share are tessellation noise (on the nacelle hinge, deflection
+#: 0.11 mm: 4 face pairs BOPAlgo calls clean reached 0.010-0.015 mm, the 11 it faults
+#: 0.014-1.98 mm; the checker decides above this).
+FACE_CROSSING_NOISE_FRACTION: float = 0.05
+#: Tessellation nodes of neighbouring faces closer than this fraction of the bbox
+#: diagonal are one vertex (shared edges: their nodes coincide).
+FACE_CROSSING_WELD_FRACTION: float = 1e-6
+#: OCC's pairwise confirmation starts no face pair after this many seconds ...
+FACE_CROSSING_CHECK_BUDGET_S: float = 15.0
+#: ... and refuses a pair whose pole counts multiply to more than this (the nacelle
+#: hinge: 3.1M poles² took 16 s, 47k 0.37 s, load 6).
+FACE_CROSSING_MAX_CHECK_COST: float = 500_000.0
+
 # --- verify ----------------------------------------------------------------------
 #: Number of surface samples per direction for the two-sided distance.
 DISTANCE_SAMPLES: int = 20_000

@@ -93,6 +93,8 @@ __all__ = [
     "check_shape",
     "shape_volume",
     "tessellate",
+    "tessellate_faces",
+    "shape_faces",
 ]
 
 #: The type of every shape the kernels hand out (opaque to the stages).
@@ -348,8 +350,16 @@ def shape_volume(shape: TopoDS_Shape, *, eps: float = VOLUME_INTEGRATION_EPS) ->
 
 
 def tessellate(shape: TopoDS_Shape, deflection_mm: float) -> Mesh:
-    """Triangulate every face (``BRepMesh_IncrementalMesh``) into one outward-wound Mesh.
+    """Triangulate every face (``BRepMesh_IncrementalMesh``) into one outward-wound Mesh
+    (see :func:`tessellate_faces`)."""
+    return tessellate_faces(shape, deflection_mm)[0]
 
+
+def tessellate_faces(shape: TopoDS_Shape, deflection_mm: float) -> tuple[Mesh, np.ndarray]:
+    """Every face triangulated (``BRepMesh_IncrementalMesh``) into one outward-wound Mesh,
+    and (m,) int64 the face of each triangle (its index in :func:`shape_faces` order).
+
+    Each face has its own vertices (neighbours' copies of an edge's nodes coincide).
     A face BRepMesh leaves without triangles is skipped when its area is below
     ``deflection_mm``² (a boolean's sliver: on the nacelle hinge's 1.25 variant a
     3-edge B-spline face of 0.005 mm² beside a cut hole failed the whole judge); a
@@ -359,16 +369,13 @@ def tessellate(shape: TopoDS_Shape, deflection_mm: float) -> Mesh:
                                       TESSELLATION_ANGULAR_DEFLECTION_RAD, True)
     if not mesher.IsDone():
         raise ExportFailed("Tessellating the shape failed.")
-    all_vertices, all_faces, offset = [], [], 0
-    exp = TopExp_Explorer(shape, TopAbs_FACE)
-    while exp.More():
-        face = TopoDS.Face(exp.Current())
+    all_vertices, all_faces, labels, offset = [], [], [], 0
+    for index, face in enumerate(shape_faces(shape)):
         loc = TopLoc_Location()
         tri = BRep_Tool.Triangulation_s(face, loc)
         if tri is None:
             area = face_area(face)
             if area < deflection_mm ** 2:
-                exp.Next()
                 continue
             raise ExportFailed(f"A face of the shape ({area:.3g} mm²) has no triangulation.")
         trsf = loc.Transformation()
@@ -378,11 +385,21 @@ def tessellate(shape: TopoDS_Shape, deflection_mm: float) -> Mesh:
             tris = tris[:, ::-1]
         all_vertices.append(nodes)
         all_faces.append(tris + offset)
+        labels.append(np.full(len(tris), index, np.int64))
         offset += len(nodes)
-        exp.Next()
     if not all_faces:
         raise ExportFailed("The shape has no faces to tessellate.")
-    return Mesh(np.concatenate(all_vertices), np.concatenate(all_faces))
+    return Mesh(np.concatenate(all_vertices), np.concatenate(all_faces)), np.concatenate(labels)
+
+
+def shape_faces(shape: TopoDS_Shape) -> list[TopoDS_Face]:
+    """The faces of ``shape`` in explorer order (the order face indices refer to)."""
+    faces = []
+    exp = TopExp_Explorer(shape, TopAbs_FACE)
+    while exp.More():
+        faces.append(TopoDS.Face(exp.Current()))
+        exp.Next()
+    return faces
 
 
 # --- helpers -----------------------------------------------------------------------

@@ -7,6 +7,12 @@ writes the STEP, re-reads it and evaluates every gate on the *re-read* shape:
 - one valid (BRepCheck) closed solid per body, no free edges;
 - positive volume, |volume − reference volume| ≤ 3 %;
 - p95 two-sided distance ≤ 1 % of the reference's bbox diagonal;
+- no two faces cut through each other (BRepCheck does not look; gmsh and a CAD
+  system's booleans refuse them): the tessellation's crossing triangles
+  (:mod:`pipeline.core.crossings`) name the suspect face pairs, crossings that stay
+  within ``FACE_CROSSING_NOISE_FRACTION`` of the deflection of the boundary two faces
+  share are tessellation noise, and OCC's checker confirms the others pair by pair,
+  deepest first, until one is confirmed (:mod:`pipeline.kernels.facecheck`);
 - gmsh can mesh every surface of the STEP (BRepCheck misses overlapping patches).
 
 The distance and gmsh gates are expensive; they are only evaluated once the
@@ -19,36 +25,47 @@ import time
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+import numpy as np
+
+from pipeline.core.crossings import crossing_pairs, crossing_reach
 from pipeline.core.distance import two_sided_distance
 from pipeline.core.mesh import Mesh
+from pipeline.core.meshops import merge_vertices
 from pipeline.decompose.ideal import IdealGeometry, apply_ideal
+from pipeline.kernels.facecheck import first_crossing_pair
 from pipeline.kernels.gmsh import surface_mesh_ok
-from pipeline.kernels.occ import ShapeCheck, check_shape, read_step, tessellate, write_step
+from pipeline.kernels.occ import ShapeCheck, check_shape, read_step, tessellate_faces, write_step
 from pipeline.tolerances import (
+    FACE_CROSSING_CHECK_BUDGET_S,
+    FACE_CROSSING_MAX_CHECK_COST,
+    FACE_CROSSING_NOISE_FRACTION,
+    FACE_CROSSING_WELD_FRACTION,
     FEA_ELEMENT_SIZE_FRACTION,
     GATE_MAX_P95_PCT_DIAG,
     GATE_MAX_VOLUME_DEVIATION_PCT,
     TESSELLATION_DEFLECTION_FRACTION,
 )
 
-__all__ = ["Gate", "Judge", "Judged", "gate", "solid_ok"]
+__all__ = ["Gate", "Judge", "Judged", "gate", "solid_ok", "face_crossing_gate"]
 
-_EXPENSIVE = ("p95_pct_diag", "gmsh_surface_mesh")
+_EXPENSIVE = ("p95_pct_diag", "no_face_crossings", "gmsh_surface_mesh")
 
 
 @dataclass(frozen=True)
 class Gate:
-    """One quality gate's verdict: ``value`` measured against ``limit``."""
+    """One quality gate's verdict: ``value`` measured against ``limit`` (``detail``:
+    JSON-ready facts behind it, None for most gates)."""
 
     name: str
     passed: bool
     value: Any
     limit: Any
+    detail: dict[str, Any] | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """The JSON form in report.json's ``gates`` and ``attempts``."""
         return {"name": self.name, "passed": self.passed, "value": self.value,
-                "limit": self.limit}
+                "limit": self.limit, **({} if self.detail is None else {"detail": self.detail})}
 
 
 @dataclass(frozen=True)
@@ -124,6 +141,7 @@ class Judge:
         reason = "not evaluated (solid gates failed)" if full else "not evaluated"
         gates = (*self._solid_gates(check),
                  gate("p95_pct_diag", False, reason, GATE_MAX_P95_PCT_DIAG),
+                 gate("no_face_crossings", False, reason, 0),
                  gate("gmsh_surface_mesh", False, reason, True))
         counts = {name: len(faces) for name, faces in face_names.items()}
         judged = Judged(step, reread, check, None, {}, gates, time.perf_counter() - t0, counts,
@@ -136,17 +154,26 @@ class Judge:
         if not all(g.passed for g in solid) or judged.surface is not None:
             return judged
         t0 = time.perf_counter()
-        surface = tessellate(judged.shape, TESSELLATION_DEFLECTION_FRACTION * self.diag)
+        surface, face_of = tessellate_faces(judged.shape,
+                                            TESSELLATION_DEFLECTION_FRACTION * self.diag)
         distance = two_sided_distance(self.reference, surface)
+        crossings = face_crossing_gate(judged.shape, surface, face_of, diag_mm=self.diag)
         gmsh_ok, gmsh_msg = surface_mesh_ok(judged.step, FEA_ELEMENT_SIZE_FRACTION * self.diag)
         gates = (
             *solid,
             gate("p95_pct_diag", distance["p95_pct_diag"] <= GATE_MAX_P95_PCT_DIAG,
                  distance["p95_pct_diag"], GATE_MAX_P95_PCT_DIAG),
+            crossings,
             gate("gmsh_surface_mesh", gmsh_ok, gmsh_msg, True),
         )
+        warnings = judged.warnings
+        detail = crossings.detail or {}
+        if crossings.passed and detail["n_unconfirmed"]:
+            warnings += (f"{detail['n_unconfirmed']} of {detail['n_suspect_face_pairs']} face "
+                         "pairs whose tessellations cross were not checked exactly (over the "
+                         "check's time or cost limit): the faces may cut through each other",)
         return replace(judged, surface=surface, distance=distance, gates=gates,
-                       seconds=judged.seconds + time.perf_counter() - t0)
+                       warnings=warnings, seconds=judged.seconds + time.perf_counter() - t0)
 
     def _solid_gates(self, check: ShapeCheck) -> tuple[Gate, ...]:
         v_ref = abs(self.reference.volume_mm3)
@@ -160,6 +187,33 @@ class Judge:
             gate("volume_deviation_pct", abs(dev) <= GATE_MAX_VOLUME_DEVIATION_PCT, dev,
                  GATE_MAX_VOLUME_DEVIATION_PCT),
         )
+
+
+def face_crossing_gate(shape: Any, surface: Mesh, face_of: np.ndarray, *,
+                       diag_mm: float) -> Gate:
+    """The ``no_face_crossings`` gate of ``shape`` from its tessellation ``surface``
+    (:func:`pipeline.kernels.occ.tessellate_faces` at ``TESSELLATION_DEFLECTION_FRACTION``
+    of ``diag_mm``; ``face_of``: each triangle's face). Value: the face pairs confirmed
+    to cross (the check stops at the first); detail: what was found on the way."""
+    t0 = time.perf_counter()
+    welded, _ = merge_vertices(surface.vertices, surface.faces,
+                               tolerance_mm=FACE_CROSSING_WELD_FRACTION * diag_mm)
+    crossings = crossing_pairs(welded, face_of)
+    reach = crossing_reach(welded, face_of, crossings)
+    noise_mm = FACE_CROSSING_NOISE_FRACTION * TESSELLATION_DEFLECTION_FRACTION * diag_mm
+    suspects = sorted((p for p, r in reach.items() if r > noise_mm), key=lambda p: -reach[p])
+    verdict = first_crossing_pair(shape, suspects, budget_s=FACE_CROSSING_CHECK_BUDGET_S,
+                                  max_cost=FACE_CROSSING_MAX_CHECK_COST)
+    pair = verdict.crossing
+    detail = {"n_crossing_triangle_pairs": len(crossings),
+              "n_face_pairs_crossing": len(reach),
+              "n_suspect_face_pairs": len(suspects), "noise_mm": noise_mm,
+              "n_checked": verdict.n_checked,
+              "n_unconfirmed": verdict.n_refused + verdict.out_of_time,
+              "crossing_faces": None if pair is None else list(pair),
+              "crossing_reach_mm": None if pair is None else reach[pair],
+              "n_faults": verdict.n_faults, "seconds": time.perf_counter() - t0}
+    return Gate("no_face_crossings", pair is None, 0 if pair is None else 1, 0, detail)
 
 
 def solid_ok(check: ShapeCheck, n_bodies: int) -> bool:
