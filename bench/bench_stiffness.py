@@ -47,6 +47,7 @@ def _side(st: dict, name: str) -> dict:
             "error_pct": s.get("discretisation_error_pct"),
             "assembly_s": s.get("assembly_seconds"),
             "solve_s": (s.get("solver") or {}).get("seconds"),
+            "iterations": (s.get("solver") or {}).get("iterations"),
             "seconds": s.get("seconds")}
 
 
@@ -111,7 +112,7 @@ def _fmt(value: float | None, spec: str) -> str:
 def _table(rows: list[dict]) -> str:
     head = ("| case | faceted ratio | proposal / faceted tets | errors % (prop., fac.) "
             "| auto strategy | auto ratio | auto tets | auto error % | differs "
-            "| verify s first job (proposal mesh + solve + error, recon.) | verify s auto "
+            "| verify s first job (proposal mesh + solve, recon.) | verify s auto "
             "variant | min SICN |\n|" + "---|" * 12 + "\n")
     lines = []
     for row in rows:
@@ -162,26 +163,31 @@ def speed_rows() -> list[dict]:
         surface = proposal_surface(weld(box_triangles(size)), h)  # edges split to ~h
         mesh = surface_tet_mesh(surface, element_size_mm=h)
         mesh_s = time.perf_counter() - t0
+        cpu = time.process_time()
         with blas_threads(1):
             r = static_analysis(np.asarray(mesh.nodes), np.asarray(mesh.tets), case)
+        cpu = time.process_time() - cpu
         rep = r.report
         rows.append({"shape": "x".join(f"{v:g}" for v in size), "h_mm": h,
                      "tets": rep["n_tets"], "unknowns": rep["n_dofs"], "mesh_s": mesh_s,
                      "assembly_s": rep["assembly_seconds"],
                      "solve_s": rep["solver"]["seconds"],
                      "iterations": rep["solver"].get("iterations"),
-                     "total_s": rep["seconds"]})
+                     "total_s": rep["seconds"], "cpu_s": cpu,
+                     "error_pct": rep["discretisation_error_pct"]})
         print(json.dumps(rows[-1]), flush=True)
     return rows
 
 
 def _speed_table(rows: list[dict]) -> str:
     head = ("| shape (mm) | h mm | tets | P2 unknowns | gmsh s | assembly s | solve s "
-            "(CG iterations) | static_analysis s |\n|" + "---|" * 8 + "\n")
+            "(CG iterations) | static_analysis s | its CPU s | error estimate % |\n|"
+            + "---|" * 10 + "\n")
     return head + "\n".join(
         f"| {r['shape']} | {r['h_mm']} | {r['tets']} | {r['unknowns']} | {r['mesh_s']:.1f} "
         f"| {r['assembly_s']:.1f} | {r['solve_s']:.1f} ({r['iterations']}) "
-        f"| {r['total_s']:.1f} |" for r in rows) + "\n"
+        f"| {r['total_s']:.1f} | {r['cpu_s']:.1f} | {r['error_pct']:.3f} |"
+        for r in rows) + "\n"
 
 
 def _load() -> str:

@@ -76,8 +76,13 @@ FEA_ELEMENT_SIZE_FRACTION: float = 0.03
 FEA_MIN_SIZE_FRACTION: float = 0.25
 #: A second-order mesh is accepted only if every element's SICN exceeds this.
 FEA_MIN_SICN_ORDER2: float = 0.0
-#: Run gmsh's Netgen optimiser when the linear mesh's min SICN is below this.
-FEA_NETGEN_BELOW_SICN: float = 0.1
+#: A linear tet mesh whose worst tet has a SICN below this is optimised by gmsh's
+#: optimisers (pipeline/kernels/gmsh.py: optimise_tets) until it is not, within
+#: FEA_OPTIMISE_BUDGET_S; if it stays below, the report, the CLI and the page warn.
+FEA_MIN_SICN: float = 0.1
+#: Seconds gmsh's optimisers may spend on one tet mesh (a pass is not started when it
+#: would end past this, judged by the longest pass so far).
+FEA_OPTIMISE_BUDGET_S: float = 20.0
 #: A tet mesh filled from a surface instead of the STEP (export's fallbacks) gets the
 #: STEP's named faces (``bolt_hole_1`` …) as the boundary triangles whose centroid lies
 #: within this fraction of the element size of the named face, with a normal within
@@ -175,15 +180,12 @@ STIFFNESS_SURFACE_SPLIT: float = 1.5
 #: Element order of the stiffness check: straight-sided quadratic tets on the linear mesh
 #: (linear ones lock in bending: the bolt plate 10 % too stiff at two tets through 6 mm).
 STIFFNESS_ORDER: int = 2
-#: The discretisation error is estimated from a second analysis at this × the element size.
-STIFFNESS_COARSE_FACTOR: float = 1.5
-#: An FE mesh whose worst tet has a SICN below this (after gmsh's optimisers) is warned of.
-FEA_MIN_SICN_WARN: float = 0.1
 #: A surface node is held by a support when the region covers this fraction of the
 #: surface around it, weighted by its hat function (pipeline/verify/stiffness.py).
 STIFFNESS_SUPPORT_COVER: float = 0.25
-#: Relative residual of the iterative (AMG-preconditioned CG) elasticity solve.
-STIFFNESS_SOLVER_RTOL: float = 1e-6
+#: The iterative elasticity solve stops when its strain energy's estimated relative
+#: error is below this (pipeline/verify/solver.py: _cg).
+STIFFNESS_ENERGY_RTOL: float = 1e-8
 #: Problems with at most this many unknowns are solved directly (SuperLU).
 STIFFNESS_DIRECT_MAX_DOFS: int = 10_000
 #: glTF preview budget (issue 6: typically <= 5 MB) and the ghost's face cap.

@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 import tempfile
 import threading
+import time
 from collections.abc import Callable
 from typing import Any, TypeVar
 
@@ -21,10 +22,16 @@ import numpy as np
 from pipeline.errors import ExportFailed
 from pipeline.kernels.gmsh_child import run_in_child
 from pipeline.progress import reraise_if_host
-from pipeline.tolerances import FEA_MIN_SIZE_FRACTION, GMSH_MAX_RETRIES, GMSH_SURFACE_TIMEOUT_S
+from pipeline.tolerances import (
+    FEA_MIN_SICN,
+    FEA_MIN_SIZE_FRACTION,
+    FEA_OPTIMISE_BUDGET_S,
+    GMSH_MAX_RETRIES,
+    GMSH_SURFACE_TIMEOUT_S,
+)
 
 __all__ = ["GMSH_LOCK", "TET4", "TET10", "ALGO_DELAUNAY", "ALGO_HXT", "session",
-           "element_qualities", "tet_arrays", "load_step", "surface_mesh_ok",
+           "element_qualities", "optimise_tets", "tet_arrays", "load_step", "surface_mesh_ok",
            "surface_mesh_ok_in_process"]
 
 #: one gmsh session per process at a time (gmsh's state is global)
@@ -72,6 +79,50 @@ def element_qualities(elem_type: int) -> np.ndarray:
     if len(tags) == 0:
         return np.zeros(0)
     return np.asarray(gmsh.model.mesh.getElementQualities(tags, "minSICN"))
+
+
+#: an optimiser pass that lifts the min SICN by less than this ends the optimisation
+_MIN_GAIN = 0.005
+
+
+def optimise_tets(*, target_sicn: float = FEA_MIN_SICN,
+                  budget_s: float = FEA_OPTIMISE_BUDGET_S) -> dict[str, Any]:
+    """Optimise the current model's linear tets by Netgen's optimiser (swaps and
+    smoothing), pass after pass, until their min SICN reaches ``target_sicn``, a pass
+    gains less than ``_MIN_GAIN``, or another pass as long as the longest so far would
+    end past ``budget_s``.
+
+    On a 60 x 10 x 10 box at 1.26 mm (30k tets, min SICN 0.011 from gmsh's own
+    optimiser): Netgen 0.085, 0.089, 0.090 after 1, 2, 3 passes (5-8 s each at load 6),
+    then no gain (its worst tets have three nodes on the surface). gmsh's default
+    optimiser and "Relocate3D" changed nothing there, "UntangleMeshGeometry" took 16-26 s
+    and left it worse than Netgen.
+
+    Returns the report's ``min_sicn_before_optimise`` and ``optimise`` (each pass: min
+    SICN after it and seconds; the total seconds; whether the target was reached).
+    """
+    import gmsh
+
+    sicn = element_qualities(TET4)
+    before = float(sicn.min()) if sicn.size else None
+    best = before
+    passes: list[dict[str, Any]] = []
+    t0 = time.perf_counter()
+    while best is not None and best < target_sicn:
+        longest = max((p["seconds"] for p in passes), default=0.0)
+        if passes and time.perf_counter() - t0 + longest > budget_s:
+            break
+        start = time.perf_counter()
+        gmsh.model.mesh.optimize("Netgen")
+        previous, best = best, float(element_qualities(TET4).min())
+        passes.append({"method": "Netgen", "min_sicn": best,
+                       "seconds": time.perf_counter() - start})
+        if best - previous < _MIN_GAIN:
+            break
+    return {"min_sicn_before_optimise": before,
+            "optimise": {"target_min_sicn": target_sicn, "budget_s": budget_s,
+                         "passes": passes, "seconds": time.perf_counter() - t0,
+                         "reached": best is not None and best >= target_sicn}}
 
 
 def tet_arrays(tet_type: int, *, skin_group: str = "skin",

@@ -26,7 +26,8 @@ import numpy as np
 
 from pipeline.core.unique import unique_ints
 
-__all__ = ["TetSpace", "tet_space", "stiffness_matrix", "element_energies", "lame", "TET_EDGES"]
+__all__ = ["TetSpace", "tet_space", "stiffness_matrix", "element_energies", "recovery_errors",
+           "lame", "TET_EDGES"]
 
 #: local corner pairs of the six edges of a tet (the P2 node order 4..9)
 TET_EDGES = np.array([[0, 1], [1, 2], [0, 2], [0, 3], [1, 3], [2, 3]])
@@ -248,3 +249,114 @@ def stiffness_matrix(space: TetSpace, e_mpa: float, nu: float, *,
     return bsr_matrix((data, col_of, indptr), shape=(3 * n_free, 3 * n_free))
 
 
+
+
+def _barycentric_mass(order: int) -> np.ndarray:
+    """(q, q) ``∫ Na Nb dV / V`` of the order-``order`` Lagrange functions on a tet, exact:
+    each product is a polynomial in λ and ``∫ λ^α dV / V = 3! α! / (|α| + 3)!``."""
+    from math import factorial
+
+    def product(p: dict, r: dict) -> dict:
+        out: dict = {}
+        for ea, ca in p.items():
+            for eb, cb in r.items():
+                e = tuple(x + y for x, y in zip(ea, eb, strict=True))
+                out[e] = out.get(e, 0.0) + ca * cb
+        return out
+
+    def unit(*at: int) -> tuple[int, ...]:
+        return tuple(sum(1 for a in at if a == m) for m in range(4))
+
+    if order == 1:
+        shapes = [{unit(i): 1.0} for i in range(4)]
+    else:
+        shapes = [{unit(i, i): 2.0, unit(i): -1.0} for i in range(4)]
+        shapes += [{unit(int(i), int(j)): 4.0} for i, j in TET_EDGES]
+    mass = np.zeros((len(shapes), len(shapes)))
+    for a, pa in enumerate(shapes):
+        for b, pb in enumerate(shapes):
+            mass[a, b] = sum(c * 6.0 * np.prod([factorial(x) for x in e]) / factorial(sum(e) + 3)
+                             for e, c in product(pa, pb).items())
+    return mass
+
+
+def _node_barycentric(order: int) -> np.ndarray:
+    """(q, 4) barycentric coordinates of an element's nodes (corners, edge midpoints)."""
+    lam = np.eye(4)
+    if order == 1:
+        return lam
+    return np.vstack([lam, 0.5 * (lam[TET_EDGES[:, 0]] + lam[TET_EDGES[:, 1]])])
+
+
+@nb.njit(cache=True)
+def _node_strains(points: np.ndarray, corners: np.ndarray, elements: np.ndarray, e: int,
+                  order: int, u: np.ndarray, at: np.ndarray, g: np.ndarray,
+                  out: np.ndarray) -> float:
+    """out[a] (3 × 3): element e's strain at its node a; returns its volume."""
+    q = elements.shape[1]
+    volume = _element_gradients(points, corners, e, order, g)
+    grad = np.zeros((4, 3, 3))  # ∇u = Σm λm grad[m], grad[m][i, k] = Σa u_a,i g[a, m, k]
+    for a in range(q):
+        ua = u[elements[e, a]]
+        for m in range(4):
+            for i in range(3):
+                for k in range(3):
+                    grad[m, i, k] += ua[i] * g[a, m, k]
+    for a in range(q):
+        for i in range(3):
+            for k in range(3):
+                acc = 0.0
+                for m in range(4):
+                    acc += at[a, m] * 0.5 * (grad[m, i, k] + grad[m, k, i])
+                out[a, i, k] = acc
+    return volume
+
+
+@nb.njit(cache=True)
+def _recovery_errors(points: np.ndarray, corners: np.ndarray, elements: np.ndarray,
+                     order: int, lam: float, mu: float, u: np.ndarray, at: np.ndarray,
+                     mass: np.ndarray) -> np.ndarray:
+    q = elements.shape[1]
+    g = np.empty((q, 4, 3))
+    strain = np.empty((q, 3, 3))
+    recovered = np.zeros((len(points), 3, 3))
+    weight = np.zeros(len(points))
+    for e in range(len(corners)):  # the volume-weighted mean strain at every node
+        volume = _node_strains(points, corners, elements, e, order, u, at, g, strain)
+        for a in range(q):
+            recovered[elements[e, a]] += volume * strain[a]
+            weight[elements[e, a]] += volume
+    for p in range(len(points)):
+        if weight[p] > 0:
+            recovered[p] /= weight[p]
+    out = np.zeros(len(corners))
+    d = np.empty((q, 3, 3))
+    for e in range(len(corners)):
+        volume = _node_strains(points, corners, elements, e, order, u, at, g, strain)
+        for a in range(q):
+            d[a] = recovered[elements[e, a]] - strain[a]
+        acc = 0.0
+        for a in range(q):
+            tr_a = d[a, 0, 0] + d[a, 1, 1] + d[a, 2, 2]
+            for b in range(q):
+                tr_b = d[b, 0, 0] + d[b, 1, 1] + d[b, 2, 2]
+                inner = 0.0
+                for i in range(3):
+                    for k in range(3):
+                        inner += d[a, i, k] * d[b, i, k]
+                acc += mass[a, b] * (lam * tr_a * tr_b + 2.0 * mu * inner)
+        out[e] = volume * acc
+    return out
+
+
+def recovery_errors(space: TetSpace, e_mpa: float, nu: float, u: np.ndarray) -> np.ndarray:
+    """(k,) ``η²`` of every element (N·mm): ``∫ (ε* − ε):C:(ε* − ε) dV`` with ε the FE
+    strain of the (p, 3) nodal displacements ``u`` (mm) and ε* the recovered one, the
+    volume-weighted mean of the elements' strains at every node, interpolated in the
+    element's own space (Zienkiewicz & Zhu's estimate of the energy norm of the error,
+    ``Σ η² ≈ a(u − u_h, u − u_h)``). Exact: ε* − ε lies in the element's space, so the
+    integral is its mass matrix."""
+    lam, mu = lame(e_mpa, nu)
+    return _recovery_errors(space.points, space.corners, space.elements, space.order, lam, mu,
+                            np.ascontiguousarray(u, dtype=np.float64),
+                            _node_barycentric(space.order), _barycentric_mass(space.order))

@@ -23,18 +23,16 @@ from typing import Any
 import numpy as np
 
 from pipeline.core.mesh import Mesh
-from pipeline.core.unique import unique_ints
 from pipeline.errors import ExportFailed
 from pipeline.export.fea.mesh import FeaMesh
 from pipeline.export.fea.surface import surface_tet_mesh
-from pipeline.export.fea.tets import skin_triangles, tet_boundary_faces
+from pipeline.export.fea.tets import tet_boundary_faces
 from pipeline.export.stage import ExportResult
 from pipeline.ingest.loadcase import LoadCase
 from pipeline.kernels.blas import blas_threads
 from pipeline.progress import ProgressFn, guard, reraise_if_host
 from pipeline.tolerances import (
-    FEA_MIN_SICN_WARN,
-    STIFFNESS_COARSE_FACTOR,
+    FEA_MIN_SICN,
     STIFFNESS_ORDER,
     STIFFNESS_PROPOSAL_FACES_PER_AREA,
     STIFFNESS_PROPOSAL_MAX_FACES,
@@ -46,7 +44,6 @@ from pipeline.verify.stiffness import (
     StiffnessUnavailable,
     compare,
     static_analysis,
-    with_error_estimate,
 )
 
 __all__ = ["stiffness_check", "StiffnessCheck", "proposal_analysis", "proposal_key",
@@ -110,7 +107,7 @@ def proposal_analysis(input_mesh: Mesh, load_case: LoadCase, *, element_size_mm:
                       order: int = STIFFNESS_ORDER, on_step: ProgressFn | None = None
                       ) -> ProposalFE:
     """Tet mesh of the proposal ``input_mesh`` at ``element_size_mm`` and its static
-    analysis under ``load_case``, with its discretisation error (:func:`error_estimated`).
+    analysis under ``load_case`` (with its discretisation error estimate).
 
     Raises
     ------
@@ -121,55 +118,23 @@ def proposal_analysis(input_mesh: Mesh, load_case: LoadCase, *, element_size_mm:
     progress("proposal tet mesh", 0.0)
     surface = proposal_surface(input_mesh, element_size_mm)
     mesh = surface_tet_mesh(surface, element_size_mm=element_size_mm,
-                            on_step=lambda _, f: progress("proposal tet mesh", 0.4 * f))
-    progress("proposal FE solve", 0.4)
+                            on_step=lambda _, f: progress("proposal tet mesh", 0.6 * f))
+    progress("proposal FE solve", 0.6)
     with blas_threads(1):
         result = static_analysis(mesh.nodes, mesh.tets, load_case, order=order)
-    progress("proposal error estimate", 0.8)
-    result = error_estimated(result, input_mesh, load_case, element_size_mm)
     return ProposalFE(proposal_key(load_case, element_size_mm=element_size_mm, order=order),
                       result, surface.n_faces, mesh.stats.get("min_sicn"))
 
 
-def error_estimated(result: StaticResult, surface: Mesh, load_case: LoadCase,
-                    element_size_mm: float) -> StaticResult:
-    """``result`` with its discretisation error (:func:`with_error_estimate`) from the same
-    ``surface`` analysed again at STIFFNESS_COARSE_FACTOR × ``element_size_mm`` (P2; linear
-    results keep no estimate). A coarse level that fails leaves the estimate out, with a
-    warning."""
-    if result.report.get("order") != 2:
-        return result
-    coarse_mm = STIFFNESS_COARSE_FACTOR * element_size_mm
-    try:
-        coarse_surface = proposal_surface(surface, coarse_mm)
-        mesh = surface_tet_mesh(coarse_surface, element_size_mm=coarse_mm)
-        with blas_threads(1):
-            coarse = static_analysis(mesh.nodes, mesh.tets, load_case, order=2)
-    except (StiffnessUnavailable, ExportFailed) as exc:
-        report = {**result.report, "discretisation_error_pct": None,
-                  "warnings": [*result.report["warnings"],
-                               f"no discretisation error estimate: the coarse level failed "
-                               f"({exc.message})"]}
-        return dataclasses.replace(result, report=report)
-    return with_error_estimate(result, coarse)
-
-
-def fea_skin(fea: FeaMesh) -> Mesh:
-    """The closed outward surface of a tet mesh (its corner nodes; unused nodes dropped)."""
-    tris = skin_triangles(fea.tets, fea.nodes)
-    used, _, inverse, _ = unique_ints(tris)
-    return Mesh(fea.nodes[used], inverse.reshape(-1, 3))
-
-
 def mesh_quality_warning(min_sicn: float | None, n_below: int | None, what: str) -> str | None:
-    """The warning for an FE mesh whose worst tet has SICN below FEA_MIN_SICN_WARN."""
-    if min_sicn is None or min_sicn >= FEA_MIN_SICN_WARN:
+    """The warning for an FE mesh whose worst tet has SICN below FEA_MIN_SICN."""
+    if min_sicn is None or min_sicn >= FEA_MIN_SICN:
         return None
-    count = "" if n_below is None else f" ({n_below} tets below {FEA_MIN_SICN_WARN})"
+    count = "" if n_below is None else f" ({n_below} tets below {FEA_MIN_SICN})"
     return (f"{what}: min SICN {min_sicn:.3f}{count} after gmsh's optimisers. SICN, the "
             "signed inverse condition number of a tet, is 1 for a regular tetrahedron, near 0 "
             "for a flat sliver and negative for an inverted one; below "
-            f"{FEA_MIN_SICN_WARN} stresses and strains next to such tets are unreliable and a "
+            f"{FEA_MIN_SICN} stresses and strains next to such tets are unreliable and a "
             "solver may refuse the mesh")
 
 
@@ -201,8 +166,6 @@ def stiffness_check(input_mesh: Mesh, fea: FeaMesh, load_case: LoadCase, *,
         progress("reconstruction FE solve", 0.6)
         with blas_threads(1):
             recon = static_analysis(fea.nodes, fea.tets, load_case, order=order)
-        progress("reconstruction error estimate", 0.85)
-        recon = error_estimated(recon, fea_skin(fea), load_case, element_size_mm)
     except (StiffnessUnavailable, ExportFailed) as exc:
         return StiffnessCheck(_failed(exc.message))
     except Exception as exc:  # solver/mesher surprises must not fail a finished job
@@ -321,7 +284,7 @@ def verify_extras(input_mesh: Mesh, exported: ExportResult, load_case: LoadCase 
     quality["groups"] = exported.fea_groups
     glb_info = glb_report(exported.artifacts["preview.glb"])
     warnings = list(sizing["sizing"].get("warnings", []))
-    n_below = _tets_below(stats.get("sicn_histogram"), FEA_MIN_SICN_WARN)
+    n_below = _tets_below(stats.get("sicn_histogram"), FEA_MIN_SICN)
     quality["n_below_min_sicn"] = n_below
     sicn_warning = mesh_quality_warning(stats.get("min_sicn"), n_below, "FEA mesh")
     quality["warning"] = sicn_warning

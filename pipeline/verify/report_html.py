@@ -172,8 +172,8 @@ def _stiffness_section(r: dict[str, Any]) -> str:
             ("Energy × volume ratio", _with_error(st, "energy_volume_ratio"))]
     if st.get("discretisation_error_pct") is not None:
         rows.append(("Discretisation error", f"{fmt_number(st['discretisation_error_pct'])} % "
-                     "<span class='muted'>(the larger of the two analyses' estimates, from a "
-                     "second mesh 1.5 × coarser)</span>"))
+                     "<span class='muted'>(the larger of the two analyses' estimates of their "
+                     "strain energy's error, by stress recovery on each mesh)</span>"))
     if st.get("verdict"):
         rows.append(("Difference vs the error", html.escape(str(st["verdict"]))))
     cells = "".join(f"<tr><th>{k}</th><td>{v}</td></tr>" for k, v in rows)

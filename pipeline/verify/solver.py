@@ -4,16 +4,19 @@ preconditioner whose coarse level is the P1 problem on the same mesh.
 For order 2 the quadratic nodes of a straight-sided mesh contain the linear ones, so the
 linear space is a subspace: with P the interpolation of corner displacements to every
 node (corners 1, midpoints ½ + ½), ``A1 = Pᵀ A2 P`` is exactly the P1 stiffness matrix
-and ``b1 = Pᵀ b2`` its load. The preconditioner of the P2 conjugate gradients is the
-symmetric two-level cycle: one damped block-Jacobi step (3 × 3 node blocks), the P1
-correction by one smoothed-aggregation V-cycle (pyamg, six rigid-body modes), one
-damped block-Jacobi step.
+(assembled directly: cheaper than the product) and ``b1 = Pᵀ b2`` its load. The
+preconditioner of the P2 conjugate gradients is the symmetric two-level cycle: one
+damped block-Jacobi step (3 × 3 node blocks), the P1 correction by one
+smoothed-aggregation V-cycle (pyamg, six rigid-body modes), one damped block-Jacobi step.
 
 Measured on a 52,544-tet bolt plate (232k P2 unknowns): pyamg's smoothed aggregation
 on the P2 matrix alone took 97 iterations, the two-level cycle 39 (30 with an exact
 coarse solve); Gauss–Seidel smoothing gave the same count as block Jacobi but a sweep
-cost 4–7 matrix-vector products in pyamg. The energies of a 1e-6 relative residual and
-of 1e-9 agree to 1e-11: the relative residual is 1e-6.
+cost 4–7 matrix-vector products in pyamg. On a 200 x 10 x 10 cantilever (90,575 tets)
+an exact coarse solve (SuperLU) saved 6 of 49 iterations and its factorisation cost
+three times the whole solve. CG stops on its estimate of the energy's error
+(:func:`_cg`): 49 iterations there instead of 119 to a 1e-6 relative residual, the
+energies equal to 3e-9.
 """
 
 from __future__ import annotations
@@ -23,11 +26,13 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.tolerances import STIFFNESS_DIRECT_MAX_DOFS, STIFFNESS_SOLVER_RTOL
+from pipeline.tolerances import STIFFNESS_DIRECT_MAX_DOFS, STIFFNESS_ENERGY_RTOL
 
 __all__ = ["SolveFailed", "solve_linear", "solve_quadratic", "rigid_body_modes"]
 
 _MAX_ITERATIONS = 1000
+#: steps whose terms estimate the energy error of the iterate that many steps back
+_ERROR_DELAY = 5
 
 
 class SolveFailed(RuntimeError):
@@ -72,19 +77,40 @@ def _hierarchy(a1: Any, points1: np.ndarray) -> Any:
 
 
 def _cg(a: Any, b: np.ndarray, precondition: Any) -> tuple[np.ndarray, int]:
-    import scipy.sparse.linalg as spla
+    """Preconditioned conjugate gradients from zero, stopped on the energy.
 
-    count = [0]
-
-    def counted(_: np.ndarray) -> None:
-        count[0] += 1
-
-    m = spla.LinearOperator(a.shape, precondition, dtype=np.float64)
-    x, info = spla.cg(a, b, rtol=STIFFNESS_SOLVER_RTOL, M=m, maxiter=_MAX_ITERATIONS,
-                      callback=counted)
-    if info != 0 or not np.all(np.isfinite(x)):
-        raise SolveFailed(f"conjugate gradients did not converge ({count[0]} iterations)")
-    return x, count[0]
+    The energy norm of the error of iterate k is ``‖x − xk‖²_A = Σ_{j ≥ k} αj (rj, zj)``
+    (Hestenes & Stiefel; Strakoš & Tichý 2002 for its use as an estimate): once ``d`` more
+    steps are done, their ``d`` terms bound it from below, and ``bᵀx`` → ``‖x‖²_A`` = 2 U.
+    The iteration stops when that estimate, relative to ``bᵀx``, is below
+    STIFFNESS_ENERGY_RTOL: the strain energy ``½ bᵀx`` is then that close to the
+    converged one (the energy is what the check reports; its error is quadratic in the
+    displacement's, so a residual test would do far more steps than the energy needs).
+    """
+    x = np.zeros_like(b)
+    r = b.copy()
+    z = precondition(r)
+    p = z.copy()
+    rz = float(r @ z)
+    terms: list[float] = []
+    for k in range(_MAX_ITERATIONS):
+        q = a @ p
+        alpha = rz / float(p @ q)
+        x += alpha * p
+        r -= alpha * q
+        terms.append(alpha * rz)
+        if len(terms) >= _ERROR_DELAY and (
+                sum(terms[-_ERROR_DELAY:]) <= STIFFNESS_ENERGY_RTOL * float(b @ x)):
+            if not np.all(np.isfinite(x)):
+                break
+            return x, k + 1
+        z = precondition(r)
+        rz_next = float(r @ z)
+        if not np.isfinite(rz_next):
+            break
+        p = z + (rz_next / rz) * p
+        rz = rz_next
+    raise SolveFailed(f"conjugate gradients did not converge ({len(terms)} iterations)")
 
 
 def solve_linear(a1: Any, rhs: list[np.ndarray], points1: np.ndarray
@@ -130,28 +156,27 @@ def _jacobi_weight(a: Any, d_inv: Any) -> float:
     return 4.0 / (3.0 * rho)
 
 
-def solve_quadratic(a2: Any, p: Any, rhs: list[np.ndarray], points1: np.ndarray
+def solve_quadratic(a2: Any, a1: Any, p: Any, rhs: list[np.ndarray], points1: np.ndarray
                     ) -> tuple[list[np.ndarray], dict[str, Any]]:
-    """Solutions of the P2 system ``a2`` for each rhs; ``p`` interpolates the corner
-    displacements (corner nodes at ``points1``) to every node."""
+    """Solutions of the P2 system ``a2`` for each rhs; ``a1`` is the P1 system on the same
+    corners (nodes at ``points1``), ``p`` interpolates corner displacements to every node
+    (``a1 = pᵀ a2 p``)."""
     t0 = time.perf_counter()
-    a2 = a2.tocsr()
     if a2.shape[0] <= STIFFNESS_DIRECT_MAX_DOFS:
         return _direct(a2, rhs), {"method": "superlu", "seconds": time.perf_counter() - t0}
+    a2 = a2.tobsr(blocksize=(3, 3))
     r = p.T.tocsr()
     try:
-        ml = _hierarchy(r @ a2 @ p, points1)
+        coarse = _hierarchy(a1, points1).aspreconditioner(cycle="V")
     except RuntimeError:
-        ml = None  # the coarse factorisation found the linear problem singular
-    if ml is not None:
-        v_cycle = ml.aspreconditioner(cycle="V")
+        coarse = None  # the coarse factorisation found the linear problem singular
+    if coarse is not None:
         d_inv = _block_diagonal_inverse(a2)
         omega = _jacobi_weight(a2, d_inv)
 
         def two_level(res: np.ndarray) -> np.ndarray:
-            res = np.asarray(res, dtype=np.float64).ravel()
             x = omega * (d_inv @ res)
-            x += p @ v_cycle(r @ (res - a2 @ x))
+            x += p @ coarse(r @ (res - a2 @ x))
             x += omega * (d_inv @ (res - a2 @ x))
             return x
 

@@ -12,15 +12,19 @@ Strain energy U = ½ fᵀu (= ½ uᵀKu, the compliance / 2 of the TO literature
 The seed paper compares U and U × volume of the design proposal and of the
 reconstruction under the same loads; :func:`compare` forms those ratios.
 
-Assembly: scikit-fem (P1 or P2 tetrahedra, ``linear_elasticity``); solve:
-SuperLU for small systems, else conjugate gradients preconditioned with pyamg's
-smoothed aggregation built on the six rigid-body modes (SuperLU when pyamg is
-not installed).
+Elements: straight-sided quadratic (default) or linear tetrahedra on the corner mesh
+(:mod:`pipeline.verify.elasticity`); solve: :mod:`pipeline.verify.solver`.
+
+Discretisation error: the strain energy of a displacement FE solution under prescribed
+forces is too small by exactly ``U − U_h = ½ a(u − u_h, u − u_h)`` (Galerkin
+orthogonality: the supports hold the same nodes in both), so an estimate ``η²`` of the
+error's energy norm gives the relative energy error ``½ η² / (U_h + ½ η²)``. ``η²`` is
+the recovery (Zienkiewicz–Zhu) estimate of :func:`elasticity.recovery_errors` on the
+same mesh: no second mesh or solve.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -32,11 +36,17 @@ from pipeline.errors import PipelineError
 from pipeline.export.fea.tets import tet_boundary_faces
 from pipeline.ingest.loadcase import LoadCase, Region
 from pipeline.tolerances import STIFFNESS_SUPPORT_COVER
-from pipeline.verify.elasticity import TetSpace, element_energies, stiffness_matrix, tet_space
+from pipeline.verify.elasticity import (
+    TetSpace,
+    element_energies,
+    recovery_errors,
+    stiffness_matrix,
+    tet_space,
+)
 from pipeline.verify.solver import SolveFailed, solve_linear, solve_quadratic
 
 __all__ = ["StaticResult", "StiffnessUnavailable", "static_analysis", "compare",
-           "with_error_estimate", "ratio_uncertainty", "N_MM_TO_J"]
+           "ratio_uncertainty", "N_MM_TO_J"]
 
 N_MM_TO_J = 1e-3
 
@@ -74,9 +84,9 @@ def static_analysis(nodes: np.ndarray, tets: np.ndarray, load_case: LoadCase, *,
     Parameters
     ----------
     nodes : (n, 3) float, mm. tets : (k, 4) or (k, 10) int (only corners are used).
-    order : 1 (P1) or 2 (P2, straight-sided) Lagrange elements on the corner mesh. With
-        order 2 the P1 problem on the same mesh is solved too (it is the preconditioner's
-        coarse level) and :func:`discretisation_error` estimates the P2 energy's error.
+    order : 1 (P1) or 2 (P2, straight-sided) Lagrange elements on the corner mesh.
+        ``report["discretisation_error_pct"]``: the estimated relative error of the total
+        strain energy (module docstring).
 
     Raises
     ------
@@ -104,25 +114,31 @@ def static_analysis(nodes: np.ndarray, tets: np.ndarray, load_case: LoadCase, *,
     mat = load_case.material
     t1 = time.perf_counter()
     a = stiffness_matrix(space, mat.E_MPa, mat.nu, keep=free)
+    # P2: the P1 system on the same corners is the solver's coarse level
+    a1 = stiffness_matrix(tet_space(nodes, tets, 1), mat.E_MPa, mat.nu, keep=~fixed) \
+        if order == 2 else None
     assembly_s = time.perf_counter() - t1
     rhs = [f[free].ravel() for f in forces]
     try:
         if order == 2:
-            xs, solver = solve_quadratic(a, _interpolation(space, free, fixed), rhs,
+            xs, solver = solve_quadratic(a, a1, _interpolation(space, free, fixed), rhs,
                                          nodes[~fixed])
         else:
             xs, solver = solve_linear(a, rhs, space.points[free])
     except SolveFailed as exc:
         raise StiffnessUnavailable(str(exc)) from None
     energies = [0.5 * float(b @ x) * N_MM_TO_J for b, x in zip(rhs, xs, strict=True)]
-    density = _energy_density(space, free, xs, mat.E_MPa, mat.nu)
+    fields = [_full_field(space, free, x) for x in xs]
+    density = _energy_density(space, fields, mat.E_MPa, mat.nu)
+    error_pct = _energy_error_pct(space, fields, energies, mat.E_MPa, mat.nu)
     volume = float(_tet_volumes(nodes, tets).sum())
     report: dict[str, Any] = {
         "order": order, "n_nodes": int(len(nodes)), "n_tets": int(len(tets)),
         "n_dofs": int(3 * space.n_nodes), "n_fixed_nodes": int(fixed.sum()),
         "element_size_mm": float((volume / max(len(tets), 1) * 6 * np.sqrt(2)) ** (1 / 3)),
         "loads": load_info, "solver": solver, "assembly_seconds": assembly_s,
-        "warnings": warnings}
+        "discretisation_error_pct": error_pct,
+        "error_estimate": "recovery (Zienkiewicz-Zhu) on the same mesh", "warnings": warnings}
     report["seconds"] = time.perf_counter() - t0
     return StaticResult(tuple(energies), volume, nodes, tets, density, report)
 
@@ -144,7 +160,6 @@ def compare(proposal: StaticResult, reconstruction: StaticResult,
                 "mesh": {k: r.report.get(k) for k in ("order", "n_nodes", "n_tets",
                                                       "n_fixed_nodes", "element_size_mm")},
                 "discretisation_error_pct": r.report.get("discretisation_error_pct"),
-                "linear_strain_energy_J": r.report.get("linear_strain_energy_J"),
                 "loads": r.report["loads"], "solver": r.report["solver"],
                 "assembly_seconds": r.report.get("assembly_seconds"),
                 "seconds": r.report["seconds"]}
@@ -182,7 +197,7 @@ def ratio_uncertainty(ratio: float | None, volume_ratio: float,
     energy × volume ratio, ``differs`` (|ratio − 1| > uncertainty) and a ``verdict``."""
     if ratio is None or errors_pct is None:
         return {"energy_ratio_uncertainty": None, "energy_volume_ratio_uncertainty": None,
-                "differs": None, "verdict": "no error estimate (linear elements)"}
+                "differs": None, "verdict": "no error estimate"}
     rel = sum(errors_pct) / 100.0
     unc = ratio * rel
     differs = abs(ratio - 1.0) > unc
@@ -383,40 +398,28 @@ def _interpolation(space: TetSpace, free: np.ndarray, fixed: np.ndarray) -> Any:
     return kron(nodal, identity(3), format="csr")
 
 
-def _energy_density(space: TetSpace, free: np.ndarray, xs: list[np.ndarray], e_mpa: float,
+def _full_field(space: TetSpace, free: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(p, 3) displacements of every node (the held ones zero) from the free unknowns."""
+    u = np.zeros((space.n_nodes, 3))
+    u[free] = x.reshape(-1, 3)
+    return u
+
+
+def _energy_error_pct(space: TetSpace, fields: list[np.ndarray], energies: list[float],
+                      e_mpa: float, nu: float) -> float | None:
+    """Estimated relative error (%) of the total strain energy (``energies`` in J) of the
+    load sets' displacement ``fields``: ``½ Σ η² / (U_h + ½ Σ η²)`` (module docstring)."""
+    total = sum(energies) / N_MM_TO_J
+    if total <= 0:
+        return None
+    missing = 0.5 * sum(float(recovery_errors(space, e_mpa, nu, u).sum()) for u in fields)
+    return 100.0 * missing / (total + missing)
+
+
+def _energy_density(space: TetSpace, fields: list[np.ndarray], e_mpa: float,
                     nu: float) -> np.ndarray:
     """(k,) strain-energy density (MPa) of each tet, summed over the load sets."""
     total = np.zeros(len(space.corners))
-    for x in xs:
-        u = np.zeros((space.n_nodes, 3))
-        u[free] = x.reshape(-1, 3)
+    for u in fields:
         total += element_energies(space, e_mpa, nu, u)
     return total / np.maximum(_tet_volumes(space.points, space.corners), 1e-300)
-
-
-def with_error_estimate(fine: StaticResult, coarse: StaticResult) -> StaticResult:
-    """``fine`` with its discretisation error estimated from ``coarse``, the same body
-    meshed about STIFFNESS_COARSE_FACTOR times coarser (report: ``discretisation_error_pct``
-    and ``coarse``).
-
-    Richardson extrapolation in the element size h: with ``U(h) = U* + C h^p``, the
-    error of the fine energy is ``|U_h − U_H| / ((H / h)^p − 1)``, H and h measured as the
-    meshes' mean tet edge (``element_size_mm``). p = 1: the errors that remain with
-    quadratic elements are where the support and the load regions end between nodes
-    and at the clamped edges' singular stresses, both first order in h; a smooth
-    solution (p = 4 for the energy of P2) would make the estimate smaller, so p = 1 is
-    the cautious choice. Meshes whose sizes differ by less than 20 % give no estimate.
-    """
-    h, big_h = fine.report["element_size_mm"], coarse.report["element_size_mm"]
-    u_h, u_big = fine.total_strain_energy_J, coarse.total_strain_energy_J
-    report = dict(fine.report)
-    report["coarse"] = {"strain_energy_J": u_big, "element_size_mm": big_h,
-                        "n_tets": coarse.report["n_tets"], "seconds": coarse.report["seconds"]}
-    ratio = big_h / h
-    if ratio < 1.2 or u_h <= 0:
-        report["discretisation_error_pct"] = None
-        report["warnings"] = [*report["warnings"], "no discretisation error estimate: the "
-                              f"coarse mesh is only {ratio:.2f} x the fine one's size"]
-    else:
-        report["discretisation_error_pct"] = 100.0 * abs(u_h - u_big) / (ratio - 1.0) / u_h
-    return dataclasses.replace(fine, report=report)

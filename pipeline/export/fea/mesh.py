@@ -29,6 +29,7 @@ from pipeline.kernels.gmsh import (
     TET10,
     element_qualities,
     load_step,
+    optimise_tets,
     session,
     tet_arrays,
 )
@@ -37,7 +38,6 @@ from pipeline.progress import reraise_if_host
 from pipeline.tolerances import (
     FEA_MIN_SICN_ORDER2,
     FEA_NAME_TRANSFER_MAX_ANGLE_DEG,
-    FEA_NETGEN_BELOW_SICN,
     GMSH_TET_TIMEOUT_S,
 )
 
@@ -205,14 +205,9 @@ def fea_mesh_in_process(step: bytes, element_size_mm: float, order: int,
             _generate(gmsh, 3)
             algorithm = "HXT"
         _call(on_step, "gmsh optimise", 0.6)
-        sicn_before = element_qualities(TET4)
-        if sicn_before.size and sicn_before.min() < FEA_NETGEN_BELOW_SICN:
-            # Netgen's optimiser lifted min SICN from 0.008 to 0.14 on a corpus part (~2 s).
-            gmsh.model.mesh.optimize("Netgen")
+        # Netgen's optimiser alone lifted min SICN from 0.008 to 0.14 on a corpus part (~2 s).
         stats: dict[str, Any] = {"element_size_mm": element_size_mm, "order_requested": order,
-                                 "algorithm_3d": algorithm, "warnings": [],
-                                 "min_sicn_before_optimise": float(sicn_before.min())
-                                 if sicn_before.size else None}
+                                 "algorithm_3d": algorithm, "warnings": [], **optimise_tets()}
         if order == 2:
             gmsh.model.mesh.setOrder(2)
             sicn = element_qualities(TET10)

@@ -19,10 +19,10 @@ from pipeline.core.mesh import Mesh, triangle_normals
 from pipeline.errors import ExportFailed
 from pipeline.export.fea.mesh import FeaMesh
 from pipeline.export.fea.tets import sicn_histogram
-from pipeline.kernels.gmsh import TET4, element_qualities, session, tet_arrays
+from pipeline.kernels.gmsh import TET4, element_qualities, optimise_tets, session, tet_arrays
 from pipeline.kernels.gmsh_child import run_in_child
 from pipeline.progress import reraise_if_host
-from pipeline.tolerances import FEA_NETGEN_BELOW_SICN, GMSH_TET_TIMEOUT_S
+from pipeline.tolerances import GMSH_TET_TIMEOUT_S
 
 __all__ = ["surface_tet_mesh", "surface_tet_mesh_in_process"]
 
@@ -83,17 +83,15 @@ def surface_tet_mesh_in_process(vertices: np.ndarray, faces: np.ndarray,
         except Exception as exc:
             reraise_if_host(exc)
             raise ExportFailed(f"gmsh could not fill the surface with tetrahedra: {exc}") from None
-        sicn = element_qualities(TET4)
-        if sicn.size == 0:
+        if element_qualities(TET4).size == 0:
             raise ExportFailed("gmsh produced no tetrahedra inside the surface.")
-        sicn_before = float(sicn.min())
-        if sicn_before < FEA_NETGEN_BELOW_SICN:  # as for a STEP (pipeline/export/fea/mesh.py)
-            gmsh.model.mesh.optimize("Netgen")
-            sicn = element_qualities(TET4)
+        if on_step is not None:
+            on_step("gmsh optimise", 0.8)
+        optimised = optimise_tets()
+        sicn = element_qualities(TET4)
         nodes, tets, skin, _ = tet_arrays(TET4)
         stats: dict[str, Any] = {
-            "source": "surface", "element_size_mm": element_size_mm, "order": 1,
-            "min_sicn_before_optimise": sicn_before,
+            "source": "surface", "element_size_mm": element_size_mm, "order": 1, **optimised,
             "n_tets": int(len(tets)), "n_nodes": int(len(nodes)), "min_sicn": float(sicn.min()),
             "mean_sicn": float(sicn.mean()), "n_inverted": int((sicn <= 0).sum()),
             "sicn_histogram": sicn_histogram(sicn),

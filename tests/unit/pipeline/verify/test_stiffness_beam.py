@@ -96,3 +96,17 @@ def test_no_support_raises():
     with pytest.raises(StiffnessUnavailable) as info:
         static_analysis(*beam_mesh(4, 1, 1), case)
     assert info.value.code == "stiffness_unavailable"
+
+
+def test_the_recovery_estimate_is_zero_where_p2_is_exact_and_not_beyond():
+    from pipeline.verify.elasticity import element_energies, recovery_errors, tet_space
+
+    space = tet_space(*beam_mesh(6, 2, 2), order=2)
+    x, y, z = space.points.T
+    # a quadratic field is exact in P2: its strain is linear and continuous, so the
+    # recovered strain equals it at every node
+    quadratic = 1e-4 * np.stack([x * y, z * z - x, x * z + y * y], axis=1)
+    energy = element_energies(space, E, NU, quadratic).sum()
+    assert recovery_errors(space, E, NU, quadratic).sum() <= 1e-20 * energy
+    cubic = 1e-6 * np.stack([x**3, 0 * x, 0 * x], axis=1)
+    assert (recovery_errors(space, E, NU, cubic) > 0).any()

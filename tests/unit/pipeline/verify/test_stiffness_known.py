@@ -1,13 +1,13 @@
 """Known answers of the stiffness check, through the path verify runs (proposal_analysis /
 stiffness_check: surfaces at the element size, gmsh tets, straight-sided P2, the error
-estimate from a second mesh level).
+estimate by stress recovery).
 
 - The same geometry twice: the staircase bolt plate of issue 16 (1 mm voxels, a coarser
   staircase than the issue's 0.5 mm that keeps its point: tens of thousands of tiny
   coplanar facets against the faceted reconstruction's few large faces) as proposal,
   and its faceted STEP meshed by gmsh as the reconstruction → energy ratio 1.00 ± 0.01
-  and a stated discretisation error under 5 % (issue 16 asks for 2 %: the estimate, two
-  mesh levels extrapolated at first order, is ~4 % here, see docs/benchmarks.md).
+  and a stated discretisation error under 2 % (the recovery estimate says 0.7-0.8 % on
+  each side at 2 mm; the same plate at 1.5-1.2-1 mm moves by ±0.5 %, docs/benchmarks.md).
 - A cantilever plate (60 x 20 x 4 mm) 10 % thicker than another under the same load:
   bending energy ∝ 1/t³ (the shear part, ∝ 1/t, is 0.35 % at L/t = 15 and moves the
   ratio by 0.1 %), energy × volume ∝ 1/t², within 2 %.
@@ -45,7 +45,7 @@ def test_the_same_geometry_scores_one_within_its_error(bolt_check) -> None:
     assert 0.5 < n_p / n_r < 2.0, (n_p, n_r)
     assert st["volume_ratio"] == pytest.approx(1.0, abs=1e-4)
     assert st["energy_ratio"] == pytest.approx(1.0, abs=0.01)
-    assert 0 < st["discretisation_error_pct"] < 5.0
+    assert 0 < st["discretisation_error_pct"] < 2.0
     assert st["energy_ratio_uncertainty"] == pytest.approx(
         st["energy_ratio"] * (st["proposal"]["discretisation_error_pct"]
                               + st["reconstruction"]["discretisation_error_pct"]) / 100)
