@@ -126,12 +126,17 @@ def proposal_analysis(input_mesh: Mesh, load_case: LoadCase, *, element_size_mm:
                       result, surface.n_faces, mesh.stats.get("min_sicn"))
 
 
-def mesh_quality_warning(min_sicn: float | None, n_below: int | None, what: str) -> str | None:
-    """The warning for an FE mesh whose worst tet has SICN below FEA_MIN_SICN."""
+def mesh_quality_warning(min_sicn: float | None, n_below: int | None, what: str,
+                         optimise: dict[str, Any] | None = None) -> str | None:
+    """The warning for an FE mesh whose worst tet has SICN below FEA_MIN_SICN;
+    ``optimise``: the mesh's ``stats["optimise"]`` (what gmsh's optimisers did)."""
     if min_sicn is None or min_sicn >= FEA_MIN_SICN:
         return None
     count = "" if n_below is None else f" ({n_below} tets below {FEA_MIN_SICN})"
-    return (f"{what}: min SICN {min_sicn:.3f}{count} after gmsh's optimisers. SICN, the "
+    passes = "" if not optimise else (
+        f" ({len(optimise['passes'])} Netgen passes, {optimise['seconds']:.0f} s of a "
+        f"{optimise['budget_s']:.0f} s budget)")
+    return (f"{what}: min SICN {min_sicn:.3f}{count} after gmsh's optimisers{passes}. SICN, the "
             "signed inverse condition number of a tet, is 1 for a regular tetrahedron, near 0 "
             "for a flat sliver and negative for an inverted one; below "
             f"{FEA_MIN_SICN} stresses and strains next to such tets are unreliable and a "
@@ -286,7 +291,8 @@ def verify_extras(input_mesh: Mesh, exported: ExportResult, load_case: LoadCase 
     warnings = list(sizing["sizing"].get("warnings", []))
     n_below = _tets_below(stats.get("sicn_histogram"), FEA_MIN_SICN)
     quality["n_below_min_sicn"] = n_below
-    sicn_warning = mesh_quality_warning(stats.get("min_sicn"), n_below, "FEA mesh")
+    sicn_warning = mesh_quality_warning(stats.get("min_sicn"), n_below, "FEA mesh",
+                                        stats.get("optimise"))
     quality["warning"] = sicn_warning
     if sicn_warning is not None:
         warnings.append(sicn_warning)

@@ -81,5 +81,9 @@ def test_a_poor_mesh_is_warned_of_and_the_warning_says_what_sicn_is() -> None:
     text = mesh_quality_warning(0.0028, 77, "FEA mesh")
     assert text is not None and "0.003" in text and "77 tets below 0.1" in text
     assert "signed inverse condition number" in text and "regular tetrahedron" in text
+    optimised = mesh_quality_warning(0.09, 3, "FEA mesh", {
+        "passes": [{"method": "Netgen", "min_sicn": 0.09, "seconds": 7.0}] * 2,
+        "seconds": 14.2, "budget_s": 20.0})
+    assert optimised is not None and "2 Netgen passes, 14 s of a 20 s budget" in optimised
     assert mesh_quality_warning(0.2, 0, "FEA mesh") is None
     assert mesh_quality_warning(None, None, "FEA mesh") is None
