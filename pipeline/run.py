@@ -48,6 +48,7 @@ from pipeline.reconstruct.contract import ReconstructInputs
 from pipeline.reconstruct.polygonal.quadmesh import QuadLayout
 from pipeline.reconstruct.stage import reconstruct
 from pipeline.reconstruct.thicken import scaled_shape
+from pipeline.verify.edits import edit_check, edit_warnings
 from pipeline.verify.extras import ProposalFE, verify_extras
 from pipeline.verify.report import build_report, report_json
 from pipeline.verify.report_html import render_report_html
@@ -348,13 +349,15 @@ def _build(analysis: Analysis, params: ReconstructParams, load_case: LoadCase | 
             proposal_element_size_mm=None if proposal_case is None
             else _proposal_element_size(analysis, params.fea_element_size_mm, input_sizing),
             stored_proposal=analysis.proposal_fe, on_step=tracker.sub("verify"))
-        extra = {**extras.report, "ideal_geometry": analysis.ideal.report,
+        edits = edit_check(recon.step, on_step=tracker.sub("verify"))
+        extra = {**extras.report, "edit_check": edits, "ideal_geometry": analysis.ideal.report,
                  "decomposition": _decomposition_report(analysis)}
         if shape.report is not None:
             extra["thickness_scale"] = _scale_report(shape.report, recon.check.volume_mm3)
         report = build_report(params, ingested, prepared, recon, exported, tracker.stages,
                               extra=extra,
-                              extra_warnings=[*extras.warnings, *shape.warnings],
+                              extra_warnings=[*extras.warnings, *shape.warnings,
+                                              *edit_warnings(edits)],
                               medial=medial.report,
                               compared_against=None if shape.report is None
                               else "thickness_scaled_input")

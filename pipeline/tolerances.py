@@ -66,6 +66,11 @@ FACE_CROSSING_CHECK_BUDGET_S: float = 15.0
 FACE_CROSSING_MAX_CHECK_COST: float = 500_000.0
 
 # --- verify ----------------------------------------------------------------------
+#: The edit check (split at the centre plane, a drilled hole): wall-clock limit (s) of
+#: its booleans (a child process) ...
+EDIT_CHECK_TIMEOUT_S: float = 120.0
+#: ... and how far (% of the whole) the two halves' volumes may miss the whole.
+EDIT_SPLIT_MAX_SUM_ERROR_PCT: float = 0.01
 #: Number of surface samples per direction for the two-sided distance.
 DISTANCE_SAMPLES: int = 20_000
 

@@ -124,6 +124,8 @@ def _summary_table(r: dict[str, Any]) -> str:
          + (f" ({fmt_number(n_solids)} solid{'s' if n_solids != 1 else ''})"
             if n_solids is not None else "")),
         ("Faces", fmt_number(r.get("n_faces"))),
+        ("Edit check", _edit_check(r.get("edit_check"))),
+        ("Islands dropped", _islands(r.get("islands_dropped"))),
         ("Volume", fmt_number(r.get("volume_mm3"), "mm³")),
         ("Input volume", fmt_number(r.get("input_volume_mm3"), "mm³")),
         ("Volume deviation", _pct(r.get("volume_deviation_pct"))),
@@ -145,6 +147,27 @@ def _summary_table(r: dict[str, Any]) -> str:
     ]
     cells = "".join(f"<tr><th>{k}</th><td>{v}</td></tr>" for k, v in rows)
     return f"<h2>Result</h2><table class='summary'>{cells}</table>"
+
+
+def _islands(islands: dict[str, Any] | None) -> str:
+    """'2 (12.50 mm³, 0.06 % of the volume)' or '0'."""
+    if not islands or not islands.get("count"):
+        return "0"
+    return (f"{fmt_number(islands['count'])} ({islands['volume_mm3']:.2f} mm³, "
+            f"{islands['volume_pct']:.2f} % of the volume)")
+
+
+def _edit_check(edits: dict[str, Any] | None) -> str:
+    """'passed (split 0.0011 % off the whole, hole 99 mm³)' or why it did not."""
+    if not edits:
+        return "—"
+    if not edits.get("passed"):
+        return "FAILED: " + html.escape("; ".join(map(str, edits.get("failures", []))))
+    split, drill = edits["split"], edits["drill"]
+    return (f"passed <span class='muted'>(split at {html.escape(str(split['axis']))} = "
+            f"{split['at_mm']:.4g} mm: halves add up within {abs(split['sum_error_pct']):.4f} %; "
+            f"a {2 * drill['radius_mm']:.3g} mm hole along {html.escape(str(drill['axis']))} "
+            f"removes {drill['removed_mm3']:.4g} mm³)</span>")
 
 
 def _faces_table(r: dict[str, Any]) -> str:

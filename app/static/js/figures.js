@@ -29,6 +29,7 @@ const FIGURES = [
   ["Strategy", (r) => r.strategy + (r.stage_reports?.reconstruct?.variant ? ` (${r.stage_reports.reconstruct.variant})` : "")],
   ["Valid solid", (r) => r.valid_solid == null ? "—" : (r.valid_solid ? "yes" : "NO") + (r.n_solids != null ? ` · ${r.n_solids} solid${r.n_solids === 1 ? "" : "s"}` : "")],
   ["Faces", (r) => facesText(r), (r) => r.n_faces],
+  ["Edit check", (r) => editText(r)],
   ["Volume", (r) => `${num(r.volume_mm3, 0)} mm³`, (r) => r.volume_mm3],
   ["Volume deviation", (r) => pct(r.volume_deviation_pct), (r) => r.volume_deviation_pct, "pp"],
   ["Distance p95 / max", (r) => r.distance ? `${num(r.distance.p95_mm, 3)} / ${num(r.distance.max_mm, 3)} mm` : "—"],
@@ -42,6 +43,13 @@ function facesText(r) {
   if (r.n_faces == null) return "—";
   const types = Object.entries(r.faces_by_type || {}).map(([k, v]) => `${num(v, 0)} ${k}`).join(", ");
   return `${num(r.n_faces, 0)}${types ? ` (${types})` : ""}`;
+}
+
+function editText(r) {
+  const e = r.edit_check;
+  if (!e) return "—";
+  if (!e.passed) return `FAILED: ${(e.failures || []).join("; ")}`;
+  return `passed (split at the centre: halves within ${num(Math.abs(e.split.sum_error_pct), 4)} %; hole removes ${num(e.drill.removed_mm3, 0)} mm³)`;
 }
 
 function stiffnessText(r) {

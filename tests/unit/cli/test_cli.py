@@ -110,6 +110,8 @@ def test_success_warns_as_it_goes_and_ends_with_a_summary(
     # --json: stdout is one JSON object, the summary; stderr ends with its line
     summary = json.loads(captured.out)
     assert summary["ok"] is True and summary["islands_dropped"] == 1
+    assert summary["islands_dropped_mm3"] == pytest.approx(0.001, rel=1e-3)  # float32 STL
+    assert summary["edit_check"] is report["edit_check"]["passed"] is True
     assert (summary["strategy"], summary["n_faces"], summary["valid_solid"]) == (
         report["strategy"], report["n_faces"], True)
     assert summary["p95_pct_diag"] == report["distance"]["p95_pct_diag"]
@@ -117,7 +119,8 @@ def test_success_warns_as_it_goes_and_ends_with_a_summary(
     assert {Path(p).name for p in summary["outputs"]} == EXPECTED
     last = captured.err.strip().splitlines()[-1]
     assert last.startswith("to2cad: done in ") and f"{report['n_faces']} faces" in last
-    assert "1 island dropped" in last and f"{len(report['warnings'])} warning" in last
+    assert "1 island dropped (0.001 mm³)" in last and f"{len(report['warnings'])} warning" in last
+    assert "edit check passed" in last
 
 
 @pytest.mark.parametrize("case", ["empty", "png", "nan"])

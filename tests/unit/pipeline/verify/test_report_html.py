@@ -68,6 +68,10 @@ def _sample_report() -> dict:
                       "energy_ratio_uncertainty": 0.021, "energy_volume_ratio": 1.04,
                       "discretisation_error_pct": 1.4},
         "warnings": ["mesh repaired: 3 holes closed"],
+        "islands_dropped": {"count": 2, "volume_mm3": 12.5, "volume_pct": 0.06},
+        "edit_check": {"passed": True, "failures": [], "seconds": 8.1,
+                       "split": {"axis": "x", "at_mm": 41.5, "sum_error_pct": -0.0011},
+                       "drill": {"axis": "z", "radius_mm": 1.7, "removed_mm3": 99.07}},
     }
 
 
@@ -89,6 +93,13 @@ def test_report_html_is_formatted_for_people():
     assert len(re.findall(r"<span class='bar'", histogram)) == 3
     assert "1.032 ± 0.02100" in text and "Discretisation error" in text
     assert "condition number" in text  # the SICN figure explained
+    words = " ".join(text.split())
+    assert "2 (12.50 mm³, 0.06 % of the volume)" in words
+    assert "passed (split at x = 41.5 mm: halves add up within 0.0011 %" in words
+    assert "3.4 mm hole along z removes 99.07 mm³" in words
+    failed = dict(_sample_report(), edit_check={"passed": False, "failures": ["a", "b"]})
+    page = render_report_html(failed, input_mesh=box, reconstruction=box).decode()
+    assert "FAILED: a; b" in page
 
 
 def test_one_number_format():
