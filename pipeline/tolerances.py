@@ -24,6 +24,9 @@ MAX_HOLE_EDGES: int = 100
 #: If decimation fails, the undecimated repaired mesh is used only up to this many
 #: faces (a faceted STEP costs ~1 ms and ~1 KB per face to write and re-read).
 MAX_UNDECIMATED_FACES: int = 30_000
+#: Decimation may change the volume by at most this (% of the input's): a coarser mesh
+#: that loses more is refused and a finer one tried (the faceted solid is this mesh).
+PREPARE_MAX_VOLUME_CHANGE_PCT: float = 1.0
 #: Relative volume change of repair+decimation above which a warning is emitted.
 PREPARE_VOLUME_WARN_FRACTION: float = 0.01
 
@@ -228,6 +231,10 @@ TAUBIN_STEPS_PER_VOXEL: float = 8.0
 #: Taubin smoothing step bounds.
 TAUBIN_MIN_STEPS: int = 2
 TAUBIN_MAX_STEPS: int = 30
+#: The MAT surface may differ from the input's volume by at most this (%): beyond, its
+#: walls are offset along their normals to restore it (a frame of 3-voxel bars grew
+#: 2.0 % in remeshing and Taubin smoothing).
+MAT_MAX_VOLUME_CHANGE_PCT: float = 1.0
 #: preview.glb: at most this many medial faces in the ``skeleton`` node.
 SKELETON_GLB_MAX_FACES: int = 20_000
 

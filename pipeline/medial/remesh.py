@@ -31,9 +31,13 @@ edges.
 3. *Normals*: vertices are split along edges sharper than ``MAT_SHARP_EDGE_DEG``
    (trimesh ``smooth_shade``), then area-weighted vertex normals per split vertex.
 
+4. *Volume*: a result more than ``MAT_MAX_VOLUME_CHANGE_PCT`` off the input's volume
+   has every vertex moved along its normal by the one offset that restores it
+   (:func:`restore_volume`): thin members keep their volume.
+
 The report gives the surface deviation (one-sided Hausdorff of the result's
 vertices to the input surface, mm — the result is the dense one) and the
-volume change (%).
+volume change (%), in all and by step (remesh, smooth, restore).
 """
 
 from __future__ import annotations
@@ -57,6 +61,7 @@ from pipeline.tolerances import (
     MAT_LARGE_FACET_SPLITS,
     MAT_MAX_EDGES_PER_DIAG,
     MAT_MAX_VERTICES,
+    MAT_MAX_VOLUME_CHANGE_PCT,
     MAT_REMESH_ITERATIONS,
     MAT_SHARP_EDGE_DEG,
     MAT_STAGE_ITERATIONS,
@@ -66,7 +71,7 @@ from pipeline.tolerances import (
     TAUBIN_STEPS_PER_VOXEL,
 )
 
-__all__ = ["MatInput", "remesh_for_mat", "split_normals"]
+__all__ = ["MatInput", "remesh_for_mat", "split_normals", "restore_volume"]
 
 
 @dataclass(frozen=True)
@@ -111,13 +116,16 @@ def remesh_for_mat(mesh: Mesh, *, max_vertices: int = MAT_MAX_VERTICES,
             clock = _lap(seconds, "collapse", clock)
         ms = _remesh(reference, stages)
         clock = _lap(seconds, "remesh", clock)
+    volume_in = abs(mesh.volume_mm3)
+    remeshed_volume = abs(from_meshset(ms).volume_mm3)
     ms.apply_coord_taubin_smoothing(lambda_=0.5, mu=-0.53, stepsmoothnum=int(steps))
     smoothed = from_meshset(ms)
+    smoothed_volume = abs(smoothed.volume_mm3)
+    smoothed, offset_mm = restore_volume(smoothed, volume_in)
     clock = _lap(seconds, "smooth", clock)
     points, faces, normals = split_normals(smoothed, MAT_SHARP_EDGE_DEG)
     out = Mesh(points, faces)
     clock = _lap(seconds, "normals", clock)
-    volume_in = abs(mesh.volume_mm3)
     report = {
         "target_edge_mm": target,
         "input_median_edge_mm": edge_in,
@@ -128,12 +136,51 @@ def remesh_for_mat(mesh: Mesh, *, max_vertices: int = MAT_MAX_VERTICES,
         "n_vertices": out.n_vertices,
         "n_faces": out.n_faces,
         "surface_deviation_mm": surface_deviation(smoothed, mesh),
-        "volume_change_pct": 100.0 * (abs(smoothed.volume_mm3) - volume_in) / volume_in
-        if volume_in else 0.0,
+        "volume_change_pct": _pct(abs(smoothed.volume_mm3), volume_in),
+        "volume_change_pct_by_step": {
+            "remesh": _pct(remeshed_volume, volume_in),
+            "smooth": _pct(smoothed_volume, remeshed_volume),
+            "restore": _pct(abs(smoothed.volume_mm3), smoothed_volume)},
+        "volume_restore_offset_mm": offset_mm,
     }
     _lap(seconds, "report", clock)
     report["seconds"] = seconds
     return MatInput(mesh=out, normals=normals, report=report)
+
+
+def restore_volume(mesh: Mesh, volume_mm3: float, *,
+                   max_change_pct: float = MAT_MAX_VOLUME_CHANGE_PCT) -> tuple[Mesh, float]:
+    """``mesh`` as it is when its volume is within ``max_change_pct`` of ``volume_mm3``,
+    else every vertex moved along its area-weighted normal by the one offset δ that
+    restores the volume (V(δ) ≈ V + A δ, two Newton steps); (mesh, δ mm).
+
+    Remeshing and smoothing a voxel staircase moves thin members' walls: a frame of
+    3-voxel bars (1 mm voxels) grew 2.0 % — the same δ on every wall (0.02 mm there)
+    gives the volume back without moving one member more than another."""
+    if volume_mm3 <= 0.0 or abs(_pct(abs(mesh.volume_mm3), volume_mm3)) <= max_change_pct:
+        return mesh, 0.0
+    normals = _vertex_normals(mesh)
+    sign = 1.0 if mesh.volume_mm3 >= 0 else -1.0
+    offset = 0.0
+    moved = mesh
+    for _ in range(2):
+        offset += (volume_mm3 - abs(moved.volume_mm3)) / max(moved.area_mm2, 1e-300)
+        moved = Mesh(mesh.vertices + sign * offset * normals, mesh.faces)
+    return moved, float(offset)
+
+
+def _vertex_normals(mesh: Mesh) -> np.ndarray:
+    """(n, 3) unit area-weighted vertex normals (outward for an outward mesh)."""
+    tris = mesh.triangles
+    face_normals = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    normals = np.zeros_like(mesh.vertices)
+    for k in range(3):
+        np.add.at(normals, mesh.faces[:, k], face_normals)
+    return normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+
+
+def _pct(value: float, reference: float) -> float:
+    return 100.0 * (value - reference) / reference if reference else 0.0
 
 
 def target_edge_mm(mesh: Mesh, edge_in: float, max_vertices: int,
