@@ -31,6 +31,9 @@ PREPARE_MAX_VOLUME_CHANGE_PCT: float = 1.0
 PREPARE_VOLUME_WARN_FRACTION: float = 0.01
 
 # --- B-Rep -----------------------------------------------------------------------
+#: The faceted build merges vertices closer than this (mm) first: OCC makes no edge
+#: between two vertices within its confusion distance (1e-7 mm).
+FACETED_WELD_TOLERANCE_MM: float = 1e-6
 #: Sewing tolerance (mm) for BRepBuilderAPI_Sewing when the direct build fails.
 SEWING_TOLERANCE_MM: float = 1e-4
 #: Linear tolerance (mm) for ShapeUpgrade_UnifySameDomain (coplanar face merge).

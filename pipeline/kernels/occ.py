@@ -193,7 +193,8 @@ def faceted_solid(mesh: Mesh, bodies: Sequence[Body]) -> TopoDS_Shape:
 
 
 def sewn_solid(mesh: Mesh, bodies: Sequence[Body]) -> TopoDS_Shape:
-    """Fallback: independent triangle faces sewn with ``BRepBuilderAPI_Sewing``."""
+    """Fallback: independent triangle faces sewn with ``BRepBuilderAPI_Sewing`` (a
+    triangle too small to make a face of is left out)."""
     builder = BRep_Builder()
     solids = []
     for body in bodies:
@@ -204,9 +205,9 @@ def sewn_solid(mesh: Mesh, bodies: Sequence[Body]) -> TopoDS_Shape:
             for f in mesh.faces[shell_ids]:
                 corners = [gp_Pnt(*map(float, mesh.vertices[i])) for i in f]
                 poly = BRepBuilderAPI_MakePolygon(*corners, True)
-                face = BRepBuilderAPI_MakeFace(poly.Wire(), True)
-                if not face.IsDone():
-                    raise ReconstructionFailed("Could not make a planar face from a triangle.")
+                face = BRepBuilderAPI_MakeFace(poly.Wire(), True) if poly.IsDone() else None
+                if face is None or not face.IsDone():
+                    continue  # a collapsed triangle: sewing closes the gap it leaves
                 sewing.Add(face.Face())
             sewing.Perform()
             sewed = sewing.SewedShape()
