@@ -20,7 +20,7 @@ import os
 import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from OCP.APIHeaderSection import APIHeaderSection_MakeHeader
@@ -67,7 +67,6 @@ from OCP.TopoDS import (
 )
 
 from pipeline.core.mesh import Mesh
-from pipeline.core.topology import Body
 from pipeline.errors import ExportFailed, ReconstructionFailed
 from pipeline.kernels.step import named_document_writer
 from pipeline.tolerances import (
@@ -77,6 +76,9 @@ from pipeline.tolerances import (
     UNIFY_LINEAR_TOLERANCE_MM,
     VOLUME_INTEGRATION_EPS,
 )
+
+if TYPE_CHECKING:  # only a type here: the OCC children (kernels.edits) start without numba
+    from pipeline.core.topology import Body
 
 __all__ = [
     "Shape",

@@ -139,12 +139,18 @@ def test_the_modules_the_api_imports_stay_light(module: str) -> None:
     for m in re.finditer(r"[\"'](pipeline\.[\w.]+):\w+_in_process[\"']", path.read_text())}))
 def test_the_gmsh_child_starts_without_numba(target: str) -> None:
     """Every gmsh call starts a fresh interpreter (kernels.gmsh_child) that imports its
-    target's module: numba there cost each start 0.5-0.8 s and is never used."""
+    target's module: numba there cost each start 0.5-0.8 s and is never used (an OCC
+    child, the edit check's booleans, loads OCP and nothing else of the three)."""
     code = (f"import sys, importlib; importlib.import_module({target!r}); "
             "print(sorted(m for m in ('numba', 'OCP', 'pymeshlab') if m in sys.modules))")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           check=True, cwd=PIPELINE.parent)
-    assert done.stdout.strip() == "[]", (target, done.stdout)
+    expected = "['OCP']" if target in OCC_CHILDREN else "[]"
+    assert done.stdout.strip() == expected, (target, done.stdout)
+
+
+#: child targets whose work is OpenCASCADE's
+OCC_CHILDREN = {"pipeline.kernels.edits"}
 
 
 #: The rooms in the order the method runs them; a room may import the rooms before it.
