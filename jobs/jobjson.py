@@ -89,6 +89,9 @@ class JobOut(BaseModel):
     input_files: dict[str, str] = _d(
         "every uploaded file by role (model, design_space, non_design, load_case): its "
         "sanitised name; a variant's are its parent's", {})
+    warnings: list[str] = _d(
+        "what the pipeline warned about so far in this attempt (the same sentences as "
+        "report.json's warnings: e.g. a poor FEA mesh, dropped islands); [] when none", [])
 
 
 def _progress(job: JobView) -> Progress:
@@ -133,6 +136,7 @@ def job_json(job: JobView, base_url: str, *, webhook_max_attempts: int = 6) -> J
         webhook=webhook, parent_id=job.parent_id,
         input_filename=job.inputs.get("model_filename"),
         input_files=_input_files(job.inputs),
+        warnings=list(job.warnings),
     )
 
 

@@ -24,6 +24,10 @@ from jobs.db import connected
 from jobs.models import STAGE_LABEL_MAX, Artifact, Job, StageEvent, WebhookDelivery, utcnow
 from jobs.states import ALLOWED_PREDECESSORS, IllegalTransition, JobStatus
 
+#: a job's stored warnings: at most this many sentences of at most this many characters
+WARNINGS_MAX = 50
+WARNING_MAX_CHARS = 2000
+
 
 @dataclass(frozen=True)
 class ArtifactView:
@@ -82,6 +86,8 @@ class JobView:
     parent_id: str | None = None
     #: the API key that submitted the job (None: submitted without keys)
     key_id: str | None = None
+    #: the pipeline's warnings of the current attempt (report.json's ``warnings``)
+    warnings: tuple[str, ...] = field(default=())
 
 
 @dataclass(frozen=True)
@@ -153,7 +159,7 @@ def _view(job: Any, artifacts: Sequence[Any] | None = None,
         requeues=job.requeues or 0,
         deliveries=tuple(DeliveryView(d.attempt, d.url, d.at, d.status_code, d.error, d.seconds)
                          for d in deliveries),
-        parent_id=job.parent_id, key_id=job.key_id,
+        parent_id=job.parent_id, key_id=job.key_id, warnings=tuple(job.warnings or ()),
     )
 
 
@@ -290,7 +296,7 @@ class Ledger:
             self._transition(
                 session, job_id, JobStatus.RUNNING, *claim,
                 attempts=Job.attempts + 1, started_at=now, stage=None, fraction=0.0,
-                worker=worker, heartbeat_at=now,
+                worker=worker, heartbeat_at=now, warnings=None,
             )
         return self.get(job_id)  # type: ignore[return-value]
 
@@ -323,6 +329,21 @@ class Ledger:
             job.stage, job.fraction, job.updated_at = stage, fraction, now
             job.heartbeat_at = now
             return JobStatus.RUNNING
+
+    def add_warning(self, job_id: str, text: str, *, attempt: int | None = None) -> None:
+        """Append one of the pipeline's warnings to the running job's list (a repeated
+        sentence once; at most ``WARNINGS_MAX``); nothing is written unless the job is
+        running and, with ``attempt``, held by that attempt."""
+        text = (_no_nul(text) or "")[:WARNING_MAX_CHARS]
+        with self._session() as session:
+            job = session.get(Job, job_id, with_for_update=True)
+            if job is None or job.status != JobStatus.RUNNING.value \
+                    or (attempt is not None and job.attempts != attempt):
+                return
+            warnings = list(job.warnings or ())
+            if text and text not in warnings and len(warnings) < WARNINGS_MAX:
+                job.warnings = [*warnings, text]  # a new list: the JSON column sees it
+                job.updated_at = utcnow()
 
     def heartbeat(self, job_id: str, *, worker: str | None = None,
                   attempt: int | None = None) -> bool:

@@ -82,6 +82,8 @@ class Job(Base):
     parent_id: Mapped[str | None] = mapped_column(String(32), index=True)
     #: the API key that submitted the job (its webhook secret signs the deliveries)
     key_id: Mapped[str | None] = mapped_column(String(16))
+    #: the pipeline's warnings of the current attempt, in order (None: none yet)
+    warnings: Mapped[list[str] | None] = mapped_column(JSON)
 
     artifacts: Mapped[list[Artifact]] = relationship(
         back_populates="job", cascade="all, delete-orphan", passive_deletes=True,

@@ -309,10 +309,14 @@ def _run(rt: Runtime, job: JobView) -> None:
         if status is not JobStatus.RUNNING:
             raise JobCancelled(job.id)
 
+    def on_warning(text: str) -> None:
+        rt.ledger.add_warning(job.id, text, attempt=job.attempts)
+        jlog.warning("%s", text, extra={"stage": current["stage"]})
+
     if analysis is not None:
-        output = run_variant(analysis, inputs, params, on_progress)
+        output = run_variant(analysis, inputs, params, on_progress, on_warning=on_warning)
     else:
-        output = run_pipeline(inputs, params, on_progress=on_progress)
+        output = run_pipeline(inputs, params, on_progress=on_progress, on_warning=on_warning)
     holder = rt.ledger.holders([job.id]).get(job.id)
     if holder is None or holder.status is not JobStatus.RUNNING \
             or holder.attempts != job.attempts:

@@ -85,6 +85,7 @@ export function figuresTable(report, variant = null, variantLabel = "Variant") {
   return h("table.figures", {}, h("thead", {}, head), h("tbody", {}, rows));
 }
 
+/** The warnings of a report, or of a job JSON (the same field name and sentences). */
 export function warningsList(report) {
   const warnings = report?.warnings || [];
   if (!warnings.length) return null;

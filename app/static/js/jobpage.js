@@ -150,9 +150,10 @@ export function renderJobPage(main, jobId) {
     const job = store.jobs.get(jobId);
     const vjob = variantId ? store.jobs.get(variantId) : null;
     const vLabel = vjob ? `Variant ×${vjob.params?.thickness_scale}` : "Variant";
+    // the job JSON's warnings while it runs (the same sentences), the report's after
+    warnings.replaceChildren(...[warningsList(original.report ?? job)].filter(Boolean));
     if (original.report) {
       figures.replaceChildren(figuresTable(original.report, variant.report, vLabel));
-      warnings.replaceChildren(...[warningsList(original.report)].filter(Boolean));
       // Each skeleton is coloured over its own 2r range: one legend per shown job.
       const legends = variant.report
         ? [thicknessLegend(original.report, "original"), thicknessLegend(variant.report, vLabel.toLowerCase())]
@@ -165,7 +166,7 @@ export function renderJobPage(main, jobId) {
 
   let lastSig = null;
   const signature = (j) => j ? [j.id, j.status, j.progress?.stage, j.progress?.step, j.progress?.fraction,
-    j.artifacts?.length, j.stages?.length, j.error?.code].join("|") : "";
+    j.artifacts?.length, j.stages?.length, j.warnings?.length, j.error?.code].join("|") : "";
 
   const update = ({ force = false } = {}) => {
     if (disposed) return;

@@ -118,6 +118,23 @@ def test_redelivery_starts_a_new_attempt(ledger: Ledger) -> None:
     assert [s.stage for s in ledger.get(job_id).stages] == ["ingest"]  # type: ignore[union-attr]
 
 
+def test_warnings_of_the_holding_attempt_are_kept_in_order_once_each(ledger: Ledger) -> None:
+    job_id = _new(ledger)
+    ledger.add_warning(job_id, "before the start")  # queued: nothing is written
+    first = ledger.start_attempt(job_id).attempts
+    for text in ("dropped 1 island(s)", "FEA mesh min SICN 0.03", "dropped 1 island(s)"):
+        ledger.add_warning(job_id, text, attempt=first)
+    assert ledger.get(job_id).warnings == ("dropped 1 island(s)",  # type: ignore[union-attr]
+                                           "FEA mesh min SICN 0.03")
+    second = ledger.start_attempt(job_id).attempts  # a new attempt starts with none
+    assert ledger.get(job_id).warnings == ()  # type: ignore[union-attr]
+    ledger.add_warning(job_id, "from the lost attempt", attempt=first)  # fenced off
+    ledger.add_warning(job_id, "nul\0byte", attempt=second)
+    ledger.finish(job_id, JobStatus.SUCCEEDED, attempt=second)
+    ledger.add_warning(job_id, "after the end", attempt=second)
+    assert ledger.get(job_id).warnings == ("nul\\0byte",)  # type: ignore[union-attr]
+
+
 def test_artifacts_are_upserted_by_name(ledger: Ledger) -> None:
     job_id = _new(ledger)
     ledger.put_artifact(job_id, "model.step", size=10, media_type="model/step", sha256="a" * 64)

@@ -6,15 +6,18 @@ The task function is called in-process (``_reconstruct``); the Celery path
 
 from __future__ import annotations
 
+import json
 import uuid
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from jobs.jobjson import job_json
 from jobs.runtime import Runtime, open_runtime
 from jobs.settings import Settings
 from jobs.states import JobStatus
-from tests.integration.samples import box_stl
+from tests.integration.samples import binary_stl, box_stl, box_triangles
 from worker.tasks import _memory_ceiling, _reconstruct
 
 EXPECTED = {"model.step", "preview.glb", "mesh.msh", "mesh.inp", "mesh.bdf", "mesh.vtu",
@@ -48,6 +51,19 @@ def test_success_stores_every_artifact_with_its_hash(rt: Runtime) -> None:
     assert [s.stage for s in job.stages] == ["ingest", "prepare", "medial", "decompose",
                                              "reconstruct", "export", "verify"]
     assert job.worker and job.attempts == 1 and job.fraction == 1.0
+
+
+def test_the_pipeline_warnings_reach_the_job_json(rt: Runtime) -> None:
+    """report.json's warnings are the job's (and so the job JSON's and the webhook's)."""
+    island = box_triangles(0.5, 0.5, 0.5) + 100.0  # far away, far below the island limit
+    job_id = _submit(rt, binary_stl(np.concatenate([box_triangles(), island])))
+    _reconstruct(rt, job_id)
+    job = rt.ledger.get(job_id)
+    assert job is not None and job.status is JobStatus.SUCCEEDED, job
+    report = json.loads(rt.storage.read_bytes(job_id, "artifacts", "report.json"))
+    assert any(w.startswith("dropped 1 island(s)") for w in job.warnings), job.warnings
+    assert list(job.warnings) == report["warnings"]
+    assert job_json(job, "").warnings == report["warnings"]
 
 
 def test_terminal_job_is_not_rerun_and_redelivery_does_not_duplicate(rt: Runtime) -> None:
