@@ -34,6 +34,10 @@ FAST = {"task_soft_time_limit_s": "90", "task_hard_time_limit_s": "100",
         "heartbeat_timeout_s": "4", "watchdog_interval_s": "1"}
 #: jobs lost and 5xx answers seen by the fault tests of this run (docs/reliability.md)
 FIGURES: dict[str, Any] = {}
+#: rounds of the SIGKILL test and jobs of the Redis restart test: 5 in the suite (each
+#: SIGKILL round starts a worker, ~11 s of CPU); docs/reliability.md's figures are of
+#: ``TO2CAD_FAULT_ROUNDS=20 pytest tests/integration/test_faults.py``
+ROUNDS = int(os.environ.get("TO2CAD_FAULT_ROUNDS", "5"))
 
 
 FAULT_INJECTION = Path(__file__).parent / "faultinject"
@@ -86,7 +90,7 @@ def _wait_running(client: httpx.Client, job_id: str, timeout_s: float = 60) -> d
     raise TimeoutError(f"job {job_id} did not start")
 
 
-def test_sigkilled_worker_twenty_times_every_job_recovered_and_succeeds(
+def test_sigkilled_worker_in_every_round_every_job_recovered_and_succeeds(
         make_stack, tmp_path: Path, postgres_url: str, redis_url: str) -> None:
     # Two workers: the one running the job is SIGKILLed (main process and pool child),
     # the other takes the job over once the watchdog re-queued it, and a fresh worker
@@ -96,7 +100,7 @@ def test_sigkilled_worker_twenty_times_every_job_recovered_and_succeeds(
     t0 = time.perf_counter()
     requeued_s, recovered_s = [], []
     with stack.client() as client:
-        for _ in range(20):
+        for _ in range(ROUNDS):
             job = submit(client, box_stl())
             running = _wait_running(client, job["id"], timeout_s=120)
             victim = next(w for w in workers if _pool_pid(running) in _group(w.pid))
@@ -112,12 +116,15 @@ def test_sigkilled_worker_twenty_times_every_job_recovered_and_succeeds(
             assert done["attempts"] == 2 and done["worker"] != running["worker"], done
             names = [a["name"] for a in done["artifacts"]]
             assert len(names) == len(set(names)) and "model.step" in names
-    # re-queued within twice the heartbeat timeout (plus the polling's own slack)
-    assert max(requeued_s) <= 2 * float(FAST["heartbeat_timeout_s"]) + 2.0, requeued_s
-    FIGURES["sigkill"] = {"kills": 20, "lost": 0, "requeued_s": requeued_s,
+    # Re-queued within twice the heartbeat timeout is the watchdog's rule (unit-tested
+    # in tests/unit/jobs/test_watchdog.py; the measured figures in docs/reliability.md);
+    # here a bound that only a broken watchdog, not a loaded machine, exceeds.
+    assert max(requeued_s) <= 6 * float(FAST["heartbeat_timeout_s"]), requeued_s
+    FIGURES["sigkill"] = {"kills": ROUNDS, "lost": 0, "requeued_s": requeued_s,
                           "recovered_s": recovered_s}
     TIMINGS.append(
-        f"SIGKILL x20 mid-job: all 20 succeeded; {time.perf_counter() - t0:.0f} s in all; "
+        f"SIGKILL x{ROUNDS} mid-job: all {ROUNDS} succeeded; "
+        f"{time.perf_counter() - t0:.0f} s in all; "
         f"kill -> re-queued median {statistics.median(requeued_s):.1f} s, max "
         f"{max(requeued_s):.1f} s; kill -> succeeded median "
         f"{statistics.median(recovered_s):.1f} s, max {max(recovered_s):.1f} s "
@@ -131,16 +138,16 @@ def _group(pgid: int) -> set[int]:
     return set(live_group_members(pgid, grace_s=0.0))
 
 
-def test_redis_restarted_with_twenty_jobs_queued_every_job_ends_terminal(
+def test_redis_restarted_with_jobs_queued_every_job_ends_terminal(
         make_stack, tmp_path: Path, postgres_url: str) -> None:
     redis = PrivateRedis(tmp_path / "redis")
     redis.start()
     try:
         stack = _stack(make_stack, tmp_path, postgres_url, redis.url, watchdog_max_requeues="5")
         stack.start_worker()
-        stack.start_worker()  # two: the 20 jobs take minutes when the cores are shared
+        stack.start_worker()  # two: 20 jobs take minutes when the cores are shared
         with stack.client() as client:
-            ids = [submit(client, box_stl())["id"] for _ in range(20)]
+            ids = [submit(client, box_stl())["id"] for _ in range(ROUNDS)]
             _wait_running(client, ids[0], timeout_s=120)
             redis.kill()  # no persistence: every queued message is gone
             time.sleep(2)
@@ -156,10 +163,10 @@ def test_redis_restarted_with_twenty_jobs_queued_every_job_ends_terminal(
             all_done_s = time.perf_counter() - t_restart
         states = [j["status"] for j in jobs]
         assert all(s in TERMINAL for s in states), states
-        assert states == ["succeeded"] * 20, [(j["status"], j["error"]) for j in jobs]
-        FIGURES["redis_restart"] = {"jobs": 20, "lost": 0, "all_terminal_s": all_done_s}
-        TIMINGS.append(f"Redis SIGKILLed + restarted (no persistence) with 20 jobs queued: "
-                       f"all 20 succeeded {all_done_s:.0f} s after the restart "
+        assert states == ["succeeded"] * ROUNDS, [(j["status"], j["error"]) for j in jobs]
+        FIGURES["redis_restart"] = {"jobs": ROUNDS, "lost": 0, "all_terminal_s": all_done_s}
+        TIMINGS.append(f"Redis SIGKILLed + restarted (no persistence) with {ROUNDS} jobs "
+                       f"queued: all {ROUNDS} succeeded {all_done_s:.0f} s after the restart "
                        f"({sum(j['attempts'] for j in jobs)} attempts in all)")
     finally:
         redis.kill()
