@@ -30,7 +30,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         configure_logging(settings.log_level)
         app.state.runtime = runtime = open_runtime(settings)
         engine = runtime.ledger.engine
-        app.state.keys = KeyStore(engine)
+        app.state.keys = KeyStore(engine, cache_s=settings.key_cache_s)
         app.state.limiter = RateLimiter(engine, requests=settings.rate_limit_requests,
                                         window_s=settings.rate_limit_window_s)
         app.state.idempotency = IdempotencyStore(engine, ttl_s=settings.idempotency_ttl_s)

@@ -12,6 +12,10 @@ from __future__ import annotations
 import hashlib
 import re
 import secrets
+import threading
+import time
+from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import datetime
 from typing import Any
@@ -63,14 +67,29 @@ def _view(row: Any) -> KeyView:
                    row.webhook_secret)
 
 
-class KeyStore:
-    """API keys over the ledger's engine."""
+#: the most key records an API process keeps in its lookup cache
+KEY_CACHE_ENTRIES = 1024
 
-    def __init__(self, engine: Engine) -> None:
+
+class KeyStore:
+    """API keys over the ledger's engine.
+
+    ``cache_s`` > 0: :meth:`lookup` keeps the records of known keys (revoked or not) for
+    that many seconds per process, so that a status poll costs no key query; a
+    revocation then holds on every process within ``cache_s``. Unknown keys are never
+    cached (a key created a moment ago works at once; random keys cannot fill it).
+    """
+
+    def __init__(self, engine: Engine, *, cache_s: float = 0.0,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.engine = engine
         self._sessions = sessionmaker(engine, expire_on_commit=False)
         #: keys are revoked, never deleted: once one exists, every later answer is True
         self._some_exist = False
+        self._cache_s = cache_s
+        self._clock = clock
+        self._cache: OrderedDict[str, tuple[float, KeyView]] = OrderedDict()
+        self._cache_lock = threading.Lock()
 
     def create(self, tenant: str, *, callback_url: str | None = None,
                webhook_secret: str | None = None) -> tuple[KeyView, str]:
@@ -110,11 +129,27 @@ class KeyStore:
             return True
 
     def lookup(self, key: str, *, connection: Connection | None = None) -> KeyView | None:
-        """The record of ``key`` (revoked or not), or None for an unknown key; one Core
-        query per request (no cache: a revocation holds from the next request on)."""
+        """The record of ``key`` (revoked or not), or None for an unknown key: one Core
+        query, or none while the cache holds the key (see the class)."""
+        digest = hash_key(key)
+        now = self._clock()
+        if self._cache_s > 0:
+            with self._cache_lock:
+                hit = self._cache.get(digest)
+                if hit is not None and hit[0] > now:
+                    return hit[1]
         with connected(self.engine, connection) as conn:
-            row = conn.execute(_BY_HASH, {"h": hash_key(key)}).first()
-            return _view(row) if row is not None else None
+            row = conn.execute(_BY_HASH, {"h": digest}).first()
+        if row is None:
+            return None
+        view = _view(row)
+        if self._cache_s > 0:
+            with self._cache_lock:
+                self._cache[digest] = (now + self._cache_s, view)
+                self._cache.move_to_end(digest)
+                while len(self._cache) > KEY_CACHE_ENTRIES:
+                    self._cache.popitem(last=False)
+        return view
 
     def webhook_secret(self, key_id: str) -> str | None:
         """The key's own webhook secret, or None (no such key, or none of its own)."""

@@ -68,6 +68,10 @@ class Settings(BaseSettings):
     require_auth: bool = Field(default=False, description="Keys required even if none exist.")
     rate_limit_requests: int = Field(default=600, ge=0, description="Per key and window; 0: off.")
     rate_limit_window_s: int = Field(default=60, ge=1, le=86_400)
+    key_cache_s: float = Field(
+        default=2.0, ge=0, le=300,
+        description="Seconds an API process keeps a key's record (a status poll then costs "
+                    "no key query); a revocation holds on every process within this. 0: off.")
     max_active_jobs_per_tenant: int = Field(default=50, ge=0, description="0: unlimited.")
     idempotency_ttl_s: float = Field(default=86_400, gt=0)
     # -- webhooks

@@ -14,6 +14,7 @@ from pathlib import Path
 import httpx
 import pytest
 
+from jobs.settings import Settings
 from tests.integration.conftest import TO2CAD, Stack, service_env
 from tests.integration.flows import poll
 from tests.integration.hardening import (
@@ -75,6 +76,9 @@ def test_keys_tenants_and_rate_limit_across_two_api_processes(
 
     key_id = key_b.split("_")[1]
     keys_command(env, "revoke", key_id)
+    # held on every API process once its cached record is older than key_cache_s (a
+    # poll meanwhile would count against key B's rate limit: wait instead)
+    time.sleep(Settings.model_fields["key_cache_s"].default + 0.5)
     r = httpx.get(f"{one.base_url}/v1/jobs", headers=hb)
     assert r.status_code == 403 and r.json()["error"]["code"] == "api_key_revoked"
 

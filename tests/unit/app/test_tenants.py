@@ -7,13 +7,14 @@ tests/integration/test_hardening.py.
 from __future__ import annotations
 
 import json
+import time
 import warnings
 from pathlib import Path
 
 import pytest
 
 from app.main import create_app
-from jobs.db import make_engine
+from jobs.db import make_engine, migrate
 from jobs.keys import KeyStore, hash_key
 from jobs.settings import Settings
 from tests.integration.samples import box_stl
@@ -70,9 +71,30 @@ def test_open_until_a_key_exists_then_401_and_403(client: TestClient, settings: 
         "invalid_api_key"
     assert client.get("/v1/jobs", headers={"Authorization": f"Bearer {key}"}).status_code == 200
     assert client.get("/v1/jobs", headers={"X-API-Key": key}).status_code == 200
-    store.revoke(record.id)
+    store.revoke(record.id)  # another process's revocation: held once the cache expired
+    time.sleep(settings.key_cache_s + 0.5)
     assert _code(client.get("/v1/jobs", headers={"X-API-Key": key}), 403) == "api_key_revoked"
     assert client.get("/healthz").status_code == 200  # health and metrics stay open
+
+
+def test_the_key_cache_serves_known_keys_until_its_time_is_up(settings: Settings) -> None:
+    now = [100.0]
+    engine = make_engine(settings.effective_database_url)
+    migrate(engine, lock_dir=settings.data_dir)
+    writer = KeyStore(engine)
+    cached = KeyStore(engine, cache_s=2.0, clock=lambda: now[0])
+    record, key = writer.create("acme")
+    assert cached.lookup("t2c_unknown") is None  # unknown: asked every time, never kept
+    other, other_key = writer.create("globex")
+    assert cached.lookup(other_key) == other  # a key made a moment ago works at once
+    assert cached.lookup(key) == record
+    writer.revoke(record.id)
+    now[0] += 1.9
+    assert not cached.lookup(key).is_revoked  # type: ignore[union-attr]  # still cached
+    now[0] += 0.2
+    assert cached.lookup(key).is_revoked  # type: ignore[union-attr]  # re-read after 2 s
+    uncached = KeyStore(engine)
+    assert uncached.lookup(key).is_revoked  # type: ignore[union-attr]
 
 
 def test_require_auth_without_any_key(tmp_path: Path) -> None:
