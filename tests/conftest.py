@@ -47,12 +47,14 @@ def knuckle_stl() -> Path:
 
 @pytest.fixture(scope="session")
 def postgres_admin_url() -> str:
-    psycopg = pytest.importorskip("psycopg")
+    import psycopg
+
     try:
         with psycopg.connect(PG_ADMIN_URL, connect_timeout=3):
             pass
     except psycopg.OperationalError as exc:
-        pytest.skip(f"PostgreSQL not reachable at {PG_ADMIN_URL}: {exc}")
+        pytest.fail(f"PostgreSQL not reachable at {PG_ADMIN_URL} ({exc}); start it: "
+                    "pg_ctlcluster --skip-systemctl-redirect $(ls /etc/postgresql) main start")
     return PG_ADMIN_URL
 
 
@@ -72,17 +74,20 @@ def postgres_url(postgres_admin_url: str) -> Iterator[str]:
 
 @pytest.fixture(scope="session")
 def redis_url() -> Iterator[str]:
-    """A dedicated Redis database number, flushed before and after the session."""
-    redis = pytest.importorskip("redis")
+    """A Redis database number of the tests. Nothing is flushed: every test uses queues of
+    its own (uuid) names, so test sessions sharing one Redis leave each other's messages
+    alone (a flush at a session's start wiped another session's queues)."""
+    import redis
+
     client = redis.Redis.from_url(REDIS_TEST_URL, socket_connect_timeout=3)
     try:
         client.ping()
     except redis.exceptions.ConnectionError as exc:
-        pytest.skip(f"Redis not reachable at {REDIS_TEST_URL}: {exc}")
-    client.flushdb()
+        pytest.fail(f"Redis not reachable at {REDIS_TEST_URL} ({exc}); start it: redis-server "
+                    "--daemonize yes --bind 127.0.0.1 --port 6379 --save '' --appendonly no")
+    finally:
+        client.close()
     yield REDIS_TEST_URL
-    client.flushdb()
-    client.close()
 
 
 @pytest.fixture
