@@ -66,6 +66,8 @@ def _stiffness_row(report: dict) -> dict:
 
 
 def run_case(stl: Path) -> dict:
+    """The case's faceted job and its auto variant; the faceted row is printed (one JSON
+    line) as soon as it is known, so that a variant over the time limit leaves it."""
     from pipeline.analysis import analysis_from_bytes
     from pipeline.params import ReconstructParams, Strategy
     from pipeline.run import JobInputs, run_pipeline, run_variant
@@ -73,15 +75,14 @@ def run_case(stl: Path) -> dict:
     inputs = JobInputs(model=stl.read_bytes(), model_filename=stl.name, **_companions(stl))
     t0 = time.perf_counter()
     first = run_pipeline(inputs, ReconstructParams(strategy=Strategy.FACETED))
-    first_s = time.perf_counter() - t0
+    row: dict = {"case": stl.stem, "first_s": time.perf_counter() - t0,
+                 "faceted": _stiffness_row(dict(first.report))}
+    print(json.dumps(row), flush=True)
     assert first.state is not None
     t0 = time.perf_counter()
     auto = run_variant(analysis_from_bytes(first.state), inputs,
                        ReconstructParams(strategy=Strategy.AUTO))
-    auto_s = time.perf_counter() - t0
-    return {"case": stl.stem, "first_s": first_s, "auto_s": auto_s,
-            "faceted": _stiffness_row(dict(first.report)),
-            "auto": _stiffness_row(dict(auto.report))}
+    return {**row, "auto_s": time.perf_counter() - t0, "auto": _stiffness_row(dict(auto.report))}
 
 
 def _in_child(stl: Path, timeout: float) -> dict:
@@ -89,12 +90,17 @@ def _in_child(stl: Path, timeout: float) -> dict:
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=REPO,
                               check=False)
-    except subprocess.TimeoutExpired:
-        return {"case": stl.stem, "error": f"timeout after {timeout:.0f} s"}
-    for line in reversed(proc.stdout.splitlines()):
+        stdout, stderr, late = proc.stdout, proc.stderr, None
+    except subprocess.TimeoutExpired as exc:
+        stdout = exc.stdout.decode() if isinstance(exc.stdout, bytes) else (exc.stdout or "")
+        stderr, late = "", f"timeout after {timeout:.0f} s"
+    for line in reversed(stdout.splitlines()):
         if line.startswith("{"):
-            return json.loads(line)
-    last = (proc.stderr.strip().splitlines() or ["(no output)"])[-1]
+            row = json.loads(line)
+            if late is not None:
+                row["auto_error"] = late
+            return row
+    last = late or (stderr.strip().splitlines() or ["(no output)"])[-1]
     return {"case": stl.stem, "error": last[:2000]}
 
 
@@ -113,13 +119,16 @@ def _table(rows: list[dict]) -> str:
     head = ("| case | faceted ratio | proposal / faceted tets | errors % (prop., fac.) "
             "| auto strategy | auto ratio | auto tets | auto error % | differs "
             "| verify s first job (proposal mesh + solve, recon.) | verify s auto "
-            "variant | min SICN |\n|" + "---|" * 12 + "\n")
+            "variant | min SICN (faceted, auto) | load after |\n|" + "---|" * 13 + "\n")
     lines = []
     for row in rows:
         if "error" in row:
-            lines.append(f"| {row['case']} | error: {row['error'][:300]!r} |" + " |" * 10)
+            lines.append(f"| {row['case']} | error: {row['error'][:300]!r} |" + " |" * 10
+                         + f" {_fmt(row.get('load_after'), '.1f')} |")
             continue
-        f, a = row["faceted"], row["auto"]
+        f = row["faceted"]
+        a = row.get("auto") or {"status": "error", "reason": row.get("auto_error"),
+                                "reconstruction": {}}
         steps = f.get("verify_steps") or {}
         proposal_s = sum(v for k, v in steps.items() if k.startswith("proposal"))
         recon_s = sum(v for k, v in steps.items() if k.startswith("reconstruction"))
@@ -128,11 +137,12 @@ def _table(rows: list[dict]) -> str:
             f"| {f['proposal']['tets']} / {f['reconstruction']['tets']} "
             f"| {_fmt(f['proposal']['error_pct'], '.1f')}, "
             f"{_fmt(f['reconstruction']['error_pct'], '.1f')} "
-            f"| {a.get('strategy')} | {_ratio(a)} | {a['reconstruction']['tets']} "
-            f"| {_fmt(a['reconstruction']['error_pct'], '.1f')} | {a.get('differs')} "
+            f"| {a.get('strategy')} | {_ratio(a)} | {a['reconstruction'].get('tets')} "
+            f"| {_fmt(a['reconstruction'].get('error_pct'), '.1f')} | {a.get('differs')} "
             f"| {_fmt(f.get('verify_s'), '.1f')} ({proposal_s:.1f} + {recon_s:.1f}) "
             f"| {_fmt(a.get('verify_s'), '.1f')}{'' if a.get('reused') else ' (not reused)'} "
-            f"| {_fmt(a.get('min_sicn'), '.3f')} |")
+            f"| {_fmt(f.get('min_sicn'), '.3f')}, {_fmt(a.get('min_sicn'), '.3f')} "
+            f"| {_fmt(row.get('load_after'), '.1f')} |")
     return "\n".join([head.rstrip("\n"), *lines]) + "\n"
 
 
@@ -222,6 +232,7 @@ def main(argv: list[str] | None = None) -> int:
     rows, loads = [], [_load()]
     for stl in files:
         rows.append(_in_child(stl, args.timeout))
+        rows[-1]["load_after"] = os.getloadavg()[0]
         loads.append(_load())
         print(json.dumps(rows[-1]), flush=True)
     (results / f"stiffness-{dt.datetime.now():%Y%m%d-%H%M%S}.json").write_text(
