@@ -34,6 +34,9 @@ PIN_GAP_FRACTION: float = 1.0
 #: boss of its axis, its radius within this fraction, its axis line within this
 #: fraction of the radius.
 BOSS_MATCH_FRACTION: float = 0.2
+#: Without a non-design region, a boss longer than this many radii is a member of the
+#: optimised part (a marching-cubes strut), not a boss: it is left out.
+MEMBER_LENGTH_PER_RADIUS: float = 6.0
 #: Cylinder radius bounds (mm; the upper one also ≤ a quarter of the bbox diagonal).
 MIN_CYLINDER_RADIUS_MM: float = 0.5
 MAX_CYLINDER_RADIUS_MM: float = 100.0

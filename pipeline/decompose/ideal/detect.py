@@ -130,6 +130,9 @@ def detect_primitives(
         progress("ideal: bosses against the non-design region", 0.8)
         cylinders, unconfirmed = _confirmed_bosses(cylinders, non_design)  # type: ignore[arg-type]
     primitives = _named(data, cylinders, planes, mode)
+    members: list[dict[str, Any]] = []
+    if mode == "fit":
+        primitives, members = _without_members(primitives)
     if surface is not full:
         primitives = _faces_on(full, surface, primitives)
     report = {"mode": mode, "staircase": data.staircase_fraction >= C.STAIRCASE_FRACTION,
@@ -140,10 +143,31 @@ def detect_primitives(
               "n_candidate_faces": n_candidate_faces, "n_surface_faces": full.n_faces,
               "n_fit_faces": surface.n_faces,
               "primitives": [p.report() for p in primitives],
-              "unconfirmed_bosses": unconfirmed,
+              "unconfirmed_bosses": unconfirmed, "members_not_bosses": members,
               "time_budget_exhausted": time.process_time() > deadline,
               "seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - cpu0}
     return tuple(primitives), report
+
+
+def _without_members(primitives: list[Any]) -> tuple[list[Any], list[dict[str, Any]]]:
+    """The primitives without the "bosses" that are members of the optimised part: a
+    round bar longer than ``MEMBER_LENGTH_PER_RADIUS`` radii found without a
+    non-design region (a marching-cubes strut is an octagon close enough to a cylinder;
+    fusing it as one added 7 % to the thin frame bridge and 19 % to a voxel frame of
+    3 mm bars, where a real boss is a few radii long). Returns (kept, dropped ones' facts)."""
+    kept, members = [], []
+    for p in primitives:
+        if isinstance(p, Cylinder) and p.kind == "boss" and \
+                p.extent_mm[1] - p.extent_mm[0] > C.MEMBER_LENGTH_PER_RADIUS * p.radius_mm:
+            members.append({"radius_mm": p.radius_mm,
+                            "length_mm": p.extent_mm[1] - p.extent_mm[0]})
+        else:
+            kept.append(p)
+    if members:  # names stay consecutive
+        bosses = [p for p in kept if isinstance(p, Cylinder) and p.kind == "boss"]
+        renamed = {id(p): f"boss_{k + 1}" for k, p in enumerate(bosses)}
+        kept = [replace(p, name=renamed[id(p)]) if id(p) in renamed else p for p in kept]
+    return kept, members
 
 
 def _confirmed_bosses(cylinders: list[tuple[str, Any, float]], non_design: Mesh

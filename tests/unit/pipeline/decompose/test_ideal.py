@@ -290,3 +290,20 @@ def test_a_hole_left_out_is_named_nowhere(monkeypatch):
     _, names, warnings = apply_mod.apply_primitives(drilled, (hole,))
     assert "bolt_hole_1" not in names
     assert any("bolt_hole_1" in w and "left out" in w for w in warnings)
+
+
+def test_a_long_round_bar_without_a_non_design_region_is_a_member_not_a_boss():
+    """#15: without a non-design region, a 'boss' many radii long is a member of the
+    optimised part (the false bosses on marching-cubes bars added 7-19 % of volume);
+    a short one stays a boss, renamed in order."""
+    from pipeline.decompose.ideal.detect import _without_members
+
+    def boss(name, length):
+        return Cylinder(name=name, kind="boss", axis_point=np.zeros(3),
+                        axis_dir=np.array([0.0, 0.0, 1.0]), radius_mm=2.0,
+                        extent_mm=(0.0, length), coverage_deg=330.0, faces=np.arange(3),
+                        rms_mm=0.01, area_mm2=50.0, source="fit")
+
+    kept, members = _without_members([boss("boss_1", 30.0), boss("boss_2", 6.0)])
+    assert [(c.name, c.extent_mm[1]) for c in kept] == [("boss_1", 6.0)]
+    assert members == [{"radius_mm": 2.0, "length_mm": 30.0}]
