@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 from OCP.BRep import BRep_Builder
+from OCP.BRepAdaptor import BRepAdaptor_Curve
 from OCP.BRepBuilderAPI import (
     BRepBuilderAPI_MakeEdge,
     BRepBuilderAPI_MakeFace,
@@ -55,7 +56,7 @@ from OCP.TopoDS import (
 from pipeline.errors import ReconstructionFailed
 from pipeline.kernels.occ import fix_orientation, shape_volume
 
-__all__ = ["bspline_face", "sew_solid", "loft_through_circles", "interpolated_surface",
+__all__ = ["bspline_face", "sew_solid", "FreeEdges", "loft_through_circles", "interpolated_surface",
            "slab_between", "prism_of_rings"]
 
 
@@ -182,6 +183,17 @@ def _knots(knots: np.ndarray):  # noqa: ANN202 - (TColStd_Array1OfReal, ..._Inte
     return k, m
 
 
+class FreeEdges(ReconstructionFailed):
+    """Sewing left free edges: ``shell`` is the index of the shell in ``sew_solid``'s
+    list, ``midpoints`` (n, 3) mm the middle of each free edge (for an in-place repair
+    of the faces there)."""
+
+    def __init__(self, message: str, *, shell: int, midpoints: np.ndarray) -> None:
+        super().__init__(message)
+        self.shell = shell
+        self.midpoints = midpoints
+
+
 def sew_solid(shell_faces: list[list[TopoDS_Face]], tolerance_mm: float, *,
               retry_tolerance_mm: float | None = None) -> TopoDS_Solid:
     """One solid from the faces of its shells (outer first, then cavities), mm.
@@ -189,14 +201,18 @@ def sew_solid(shell_faces: list[list[TopoDS_Face]], tolerance_mm: float, *,
     Each shell is sewn on its own (cutting mode splits edges at T-junctions); the
     outer shell is oriented outward and every cavity shell inward. A shell that
     sewing leaves with free edges is sewn again at ``retry_tolerance_mm`` (if
-    given); free edges after that raise ``ReconstructionFailed`` here, before the
+    given); free edges after that raise :class:`FreeEdges` here, before the
     candidate reaches the (much dearer) judge, whose no-free-edges gate it would fail.
     """
     builder = BRep_Builder()
     solid = TopoDS_Solid()
     builder.MakeSolid(solid)
     for k, faces in enumerate(shell_faces):
-        shell = _sew_shell(faces, tolerance_mm, retry_tolerance_mm)
+        try:
+            shell = _sew_shell(faces, tolerance_mm, retry_tolerance_mm)
+        except FreeEdges as exc:
+            exc.shell = k
+            raise
         probe = TopoDS_Solid()
         builder.MakeSolid(probe)
         builder.Add(probe, shell)
@@ -221,8 +237,14 @@ def _sew_shell(faces: list[TopoDS_Face], tolerance_mm: float,
         if n_free == 0:
             break
     if n_free:
-        raise ReconstructionFailed(f"Sewing {len(faces)} patches left {n_free} free edges "
-                                   f"(tolerance {tolerance:.3g} mm).")
+        midpoints = []
+        for i in range(1, n_free + 1):
+            curve = BRepAdaptor_Curve(sewing.FreeEdge(i))
+            p = curve.Value(0.5 * (curve.FirstParameter() + curve.LastParameter()))
+            midpoints.append((p.X(), p.Y(), p.Z()))
+        raise FreeEdges(f"Sewing {len(faces)} patches left {n_free} free edges "
+                        f"(tolerance {tolerance:.3g} mm).", shell=-1,
+                        midpoints=np.array(midpoints).reshape(-1, 3))
     sewed = sewing.SewedShape()
     exp = TopExp_Explorer(sewed, TopAbs_SHELL)
     shells = []

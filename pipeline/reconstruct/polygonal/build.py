@@ -21,22 +21,30 @@ from pipeline.core.mesh import Mesh
 from pipeline.core.meshops import compact, merge_vertices
 from pipeline.core.topology import Body, split_bodies
 from pipeline.errors import PipelineError, ReconstructionFailed
-from pipeline.kernels.bspline import bspline_face, sew_solid
+from pipeline.kernels.bspline import FreeEdges, bspline_face, sew_solid
 from pipeline.kernels.occ import as_compound
-from pipeline.params import Strategy
 from pipeline.progress import ProgressFn, reraise_if_host
 from pipeline.reconstruct.contract import ReconstructInputs, StrategyResult
 from pipeline.reconstruct.gates import Judge, Judged
 from pipeline.reconstruct.polygonal.constants import (
+    ATTEMPT_CPU_S,
     CAVITY_MIN_DIAGONAL_PER_QUAD,
     MAX_ATTEMPTS,
     MAX_PATCH_QUADS_PER_SIDE,
     MAX_QUADS,
+    MAX_SEWING_REPAIRS,
+    MAX_SUBDIVISION_LEVELS,
+    MIN_ATTEMPT_CPU_S,
     MIN_QUADS_PER_SHELL,
+    PAIR_MAX_CORNER_DEG,
+    PAIR_MAX_FOLD_DEG,
+    PAIRED_QUAD_FACTOR,
+    POLYGONAL_CPU_S,
     QUAD_SIZE_DEFAULT_FRACTION,
     QUAD_SIZE_MAX_FRACTION,
     QUAD_SIZE_MIN_FRACTION,
     QUAD_SIZE_PER_RADIUS,
+    QUADRIFLOW_CPU_S_PER_QUAD,
     QUADRIFLOW_DENSER,
     QUADRIFLOW_SEEDS,
     QUADRIFLOW_TRIES_OVER_BUDGET,
@@ -47,6 +55,7 @@ from pipeline.reconstruct.polygonal.constants import (
     THIN_RADIUS_PERCENTILE,
 )
 from pipeline.reconstruct.polygonal.layout import (
+    Patch,
     layout_corners,
     patch_grid,
     rectangular_patches,
@@ -59,8 +68,8 @@ from pipeline.reconstruct.polygonal.quadmesh import (
     check_quads,
     decimate,
     euler_characteristic,
+    paired_quads,
     quadriflow,
-    split_triangles,
 )
 from pipeline.reconstruct.polygonal.subdivide import limit_grids
 from pipeline.tolerances import SPLIT_COPY_TOLERANCE_MM
@@ -86,46 +95,46 @@ def polygonal(inputs: ReconstructInputs, judge: Judge,
     # QuadriFlow run on the first attempt, and the parent's patch structure.
     layout = inputs.quad_layout
     size = layout.quad_size_mm if layout is not None else quad_size_mm(inputs, surface)
-    # Under ``auto`` the faceted strategy follows: where QuadriFlow cannot close a
-    # shell, its triangle-split fallback (thousands of small patches, minutes) is
-    # worse than faceted on both faces and time, so polygonal gives way instead.
-    allow_split = inputs.params.strategy != Strategy.AUTO
     attempts: list[dict[str, Any]] = []
     best: Judged | None = None
     best_info: dict[str, Any] = {}
     best_layout: QuadLayout | None = None
+    budget = CpuBudget(POLYGONAL_CPU_S)
     for k in range(MAX_ATTEMPTS):
         t0 = time.perf_counter()
         reuse = layout if k == 0 else None
-        params = {"quad_size_mm": size, "subdivision_levels": SUBDIVISION_LEVELS,
-                  "surface": source, "quads": "parent layout" if reuse else "quadriflow"}
+        params = {"quad_size_mm": size, "surface": source,
+                  "quads": "parent layout" if reuse else "quadriflow"}
+        if k and budget.left_s() < MIN_ATTEMPT_CPU_S:
+            attempts.append({"params": params, "gates": [], "seconds": 0.0, "cpu_seconds": 0.0,
+                             "error": f"not tried: {budget.left_s():.0f} CPU-s left of the "
+                                      f"strategy's {POLYGONAL_CPU_S:.0f}"})
+            break
+        attempt = CpuBudget(min(ATTEMPT_CPU_S, budget.left_s()))
         span = (k / MAX_ATTEMPTS, (k + 1) / MAX_ATTEMPTS)
         try:
-            shape, info, used = _build(surface, bodies, size, progress, span, allow_split,
-                                       reuse)
+            shape, info, used = _build(surface, bodies, size, progress, span, reuse=reuse,
+                                       budget=attempt)
+            attempt.check("judge")
             progress("judge", span[0] + 0.8 * (span[1] - span[0]))
             judged = judge(shape, pcurves=STEP_PCURVES)
-        except QuadMeshNotClosed as exc:
-            attempts.append({"params": params, "gates": [], "error": exc.message,
-                             "seconds": time.perf_counter() - t0})
-            if not allow_split and reuse is None:
-                break  # a smaller size pinches more, not less: give way to faceted
-            size = _next_size(size, reuse)
-            continue
         except PipelineError as exc:
             attempts.append({"params": params, "gates": [], "error": exc.message,
-                             "seconds": time.perf_counter() - t0})
+                             "seconds": time.perf_counter() - t0,
+                             "cpu_seconds": attempt.used_s()})
             size = _next_size(size, reuse)
             continue
         except Exception as exc:  # an OCC failure we did not anticipate
             reraise_if_host(exc)
             attempts.append({"params": params, "gates": [],
                              "error": f"{type(exc).__name__}: {exc}",
-                             "seconds": time.perf_counter() - t0})
+                             "seconds": time.perf_counter() - t0,
+                             "cpu_seconds": attempt.used_s()})
             size = _next_size(size, reuse)
             continue
         attempts.append({"params": params, "gates": judged.gates_as_dicts(),
-                         "seconds": time.perf_counter() - t0, **info})
+                         "seconds": time.perf_counter() - t0, "cpu_seconds": attempt.used_s(),
+                         **info})
         if best is None or _score(judged) > _score(best):
             best, best_info, best_layout = judged, info, used
         if judged.passed:
@@ -185,55 +194,128 @@ def _score(judged: Judged) -> tuple[int, int]:
 
 
 def _build(surface: Mesh, bodies: list[Body], size: float, progress: ProgressFn,
-           span: tuple[float, float], allow_split: bool = True,
-           reuse: QuadLayout | None = None) -> tuple[Any, dict[str, Any], QuadLayout]:
+           span: tuple[float, float], *, reuse: QuadLayout | None = None,
+           budget: CpuBudget | None = None) -> tuple[Any, dict[str, Any], QuadLayout]:
     """One candidate solid (compound for several bodies), its facts and its quads.
 
-    With ``reuse``, each shell takes the layout's quads matched to it (when they pass
-    the closed-quad checks); the others are remeshed.
+    Every shell's quad layout is found and checked (closed, manifold, the shell's Euler
+    characteristic) before any patch is built, so a layout that cannot pass costs no
+    OCC work. With ``reuse``, each shell takes the layout's quads matched to it (when
+    they pass those checks); the others are remeshed. ``budget`` is checked between
+    steps: an attempt over its CPU budget stops there (:class:`AttemptOverBudget`).
     """
+    budget = budget if budget is not None else CpuBudget(float("inf"))
     t = {"quad_remesh": 0.0, "limit_points": 0.0, "layout": 0.0, "patches": 0.0, "sew": 0.0}
-    solids, shells_info, used = [], [], []
-    n_quads = n_patches = 0
     width = span[1] - span[0]
     shells, dropped = _shells_at_size(surface, bodies, size)
-    given = _match_shells(reuse, [s for body in shells for s in body])
+    flat = [shell for body in shells for shell in body]
+    given = _match_shells(reuse, flat)
+    layouts = []
+    for i, shell in enumerate(flat):
+        progress(f"quad remesh shell {i + 1}/{len(flat)}", span[0] + 0.3 * width * i / len(flat))
+        t0 = time.perf_counter()
+        layouts.append(_closed_quads(shell, size, given[i], budget=budget))
+        t["quad_remesh"] += time.perf_counter() - t0
+    solids, shells_info = [], []
+    n_quads = n_patches = n_repaired = 0
+    i = 0
     for b, body_shells in enumerate(shells):
-        progress(f"quad remesh body {b + 1}/{len(bodies)}", span[0] + 0.6 * width * b /
-                 len(bodies))
-        shell_faces = []
+        progress(f"patches body {b + 1}/{len(bodies)}", span[0] + (0.3 + 0.4 * b / len(bodies))
+                 * width)
+        built = []
         for shell in body_shells:
-            t0 = time.perf_counter()
-            quads, check, method = _closed_quads(shell, size, allow_split, given.pop(0))
-            used.append(quads)
+            (quads, check, method), i = layouts[i], i + 1
+            budget.check("limit points")
             t1 = time.perf_counter()
-            projector = SurfaceProjector(shell.triangles)
-            points, grids = limit_grids(quads.vertices, quads.quads, SUBDIVISION_LEVELS,
-                                        projector.closest)
+            levels = subdivision_levels(quads, size)
+            points, grids = limit_grids(quads.vertices, quads.quads, levels,
+                                        SurfaceProjector(shell.triangles).closest)
             t2 = time.perf_counter()
             patches = rectangular_patches(quads.quads, max_side=MAX_PATCH_QUADS_PER_SIDE)
-            index_grids = [patch_grid(p, grids) for p in patches]
-            corners = layout_corners(index_grids, quads.quads)
             t3 = time.perf_counter()
-            k = 2 ** SUBDIVISION_LEVELS
-            shell_faces.append([bspline_face(points[g], k, side_breaks(g, corners, k))
-                                for g in index_grids])
-            t4 = time.perf_counter()
-            for key, a, z in (("quad_remesh", t0, t1), ("limit_points", t1, t2),
-                              ("layout", t2, t3), ("patches", t3, t4)):
-                t[key] += z - a
-            n_quads += check.n_quads
-            n_patches += len(patches)
-            shells_info.append({"n_quads": check.n_quads, "n_patches": len(patches),
-                                "euler": check.euler, "quad_method": method})
+            budget.check("patches")
+            built.append(_ShellPatches(quads, points, grids, 2 ** levels, patches))
+            t["limit_points"] += t2 - t1
+            t["layout"] += t3 - t2
+            t["patches"] += time.perf_counter() - t3
+            shells_info.append({"n_quads": check.n_quads, "euler": check.euler,
+                                "quad_method": method, "subdivision_levels": levels})
+        budget.check("sewing")
         progress(f"sew body {b + 1}/{len(bodies)}", span[0] + 0.7 * width)
         t0 = time.perf_counter()
-        solids.append(sew_solid(shell_faces, SEWING_FRACTION_OF_QUAD * size,
-                                retry_tolerance_mm=SEWING_RETRY_FRACTION_OF_QUAD * size))
+        for repair in range(MAX_SEWING_REPAIRS + 1):
+            try:
+                solids.append(sew_solid([s.faces for s in built], SEWING_FRACTION_OF_QUAD * size,
+                                        retry_tolerance_mm=SEWING_RETRY_FRACTION_OF_QUAD * size))
+                break
+            except FreeEdges as exc:
+                if repair == MAX_SEWING_REPAIRS:
+                    raise
+                budget.check("re-sewing")
+                n_repaired += built[exc.shell].split_near(exc.midpoints, 2.0 * size)
         t["sew"] += time.perf_counter() - t0
+        for shell_info, s in zip(shells_info[len(shells_info) - len(built):], built, strict=True):
+            shell_info["n_patches"] = len(s.patches)
+        n_quads += sum(len(s.quads.quads) for s in built)
+        n_patches += sum(len(s.patches) for s in built)
     info = {"n_quads": n_quads, "n_patches": n_patches, "shells": shells_info,
+            **({"patches_split_to_sew": n_repaired} if n_repaired else {}),
             "seconds_by_step": t, **({"dropped_cavities": dropped} if dropped else {})}
-    return as_compound(solids), info, QuadLayout(tuple(used), size)
+    return as_compound(solids), info, QuadLayout(tuple(q for q, _, _ in layouts), size)
+
+
+class _ShellPatches:
+    """One shell's quads, limit points, patches and their B-spline faces, which an
+    in-place repair can change (:meth:`split_near`)."""
+
+    def __init__(self, quads: QuadMesh, points: np.ndarray, grids: np.ndarray, k: int,
+                 patches: list[Patch]) -> None:
+        self.quads, self.points, self.grids, self.k = quads, points, grids, k
+        self.patches = patches
+        self.faces: list[Any] = []
+        self._built: dict[tuple[bytes, str], Any] = {}
+        self._build()
+
+    def _build(self) -> None:
+        """(Re)build the faces whose patch or side breaks changed."""
+        index_grids = [patch_grid(p, self.grids) for p in self.patches]
+        corners = layout_corners(index_grids, self.quads.quads)
+        built: dict[tuple[bytes, str], Any] = {}
+        for p, g in zip(self.patches, index_grids, strict=True):
+            breaks = side_breaks(g, corners, self.k)
+            key = (p.cells.tobytes(), str(breaks))
+            face = self._built.get(key)
+            built[key] = face if face is not None else bspline_face(self.points[g], self.k,
+                                                                    breaks)
+        self._built = built
+        self.faces = list(built.values())
+
+    def split_near(self, points: np.ndarray, radius_mm: float) -> int:
+        """Split every patch with a sample within ``radius_mm`` of ``points`` (free edges
+        of the sewing) into one patch per quad, rebuild the faces that changed; returns the
+        number of patches split. Measured on the voxel-soup bracket: two coincident
+        free edges where a merged patch ran straight past a valence-3 corner of its
+        neighbour were sewn once the patches there were single quads."""
+        from scipy.spatial import cKDTree
+
+        tree = cKDTree(np.asarray(points, dtype=np.float64))
+        out, n_split = [], 0
+        for p in self.patches:
+            grid = patch_grid(p, self.grids)
+            near = p.shape != (1, 1) and bool(
+                np.isfinite(tree.query(self.points[grid.ravel()],
+                                       distance_upper_bound=radius_mm)[0]).any())
+            if near:
+                n_split += 1
+                out += [Patch(p.cells[x:x + 1, y:y + 1].copy())
+                        for x in range(p.shape[0]) for y in range(p.shape[1])]
+            else:
+                out.append(p)
+        if n_split == 0:
+            raise ReconstructionFailed("Sewing left free edges away from every merged patch.")
+        self.patches = out
+        self._build()
+        return n_split
 
 
 def _shells_at_size(surface: Mesh, bodies: list[Body],
@@ -285,20 +367,47 @@ def _match_shells(layout: QuadLayout | None, shells: list[Mesh]) -> list[QuadMes
     return out
 
 
+class AttemptOverBudget(ReconstructionFailed):
+    """An attempt ran out of CPU time before a step; it stops there."""
+
+
+class CpuBudget:
+    """CPU seconds of this process (OCC, QuadriFlow and numpy included) since creation,
+    against ``limit_s``."""
+
+    def __init__(self, limit_s: float) -> None:
+        self.limit_s = limit_s
+        self._start = time.process_time()
+
+    def used_s(self) -> float:
+        return time.process_time() - self._start
+
+    def left_s(self) -> float:
+        return self.limit_s - self.used_s()
+
+    def check(self, step: str) -> None:
+        """Raise :class:`AttemptOverBudget` if the budget is spent before ``step``."""
+        if self.used_s() > self.limit_s:
+            raise AttemptOverBudget(f"stopped before {step}: {self.used_s():.0f} CPU-s used "
+                                    f"of {self.limit_s:.0f}")
+
+
 class QuadMeshNotClosed(ReconstructionFailed):
     """No closed quad mesh with the shell's Euler characteristic was found."""
 
 
-def _closed_quads(shell: Mesh, size: float, allow_split: bool = True,
-                  given: QuadMesh | None = None) -> tuple[QuadMesh, Any, str]:
+def _closed_quads(shell: Mesh, size: float, given: QuadMesh | None = None, *,
+                  fallback: bool = True,
+                  budget: CpuBudget | None = None) -> tuple[QuadMesh, Any, str]:
     """A closed, manifold quad mesh of ``shell`` with its Euler characteristic.
 
     ``given`` quads (a parent's layout, carried onto this shell) first, if they pass
     the checks; then QuadriFlow, with a denser target and another seed on a failed check
-    (QuadriFlow can pinch thin handles shut: Euler characteristic off); else the
-    shell decimated to the quad size with every triangle split into three quads,
-    which keeps the topology by construction but merges into far more patches
-    (only if ``allow_split``). Returns (quads, check, method).
+    (QuadriFlow can pinch thin handles shut: Euler characteristic off), each try
+    refused that would not fit in ``budget``; else (if ``fallback``) the shell
+    decimated with its topology kept, its triangles paired into quads and split
+    (:func:`paired_quads`), closed with the shell's topology by construction.
+    Returns (quads, check, method).
     """
     euler = euler_characteristic(shell.n_vertices, shell.faces)
     failures: list[dict[str, Any]] = []
@@ -312,6 +421,11 @@ def _closed_quads(shell: Mesh, size: float, allow_split: bool = True,
         n_quads = int(target * QUADRIFLOW_DENSER**attempt)
         if attempt >= QUADRIFLOW_TRIES_OVER_BUDGET and n_quads > MAX_QUADS:
             break
+        if budget is not None and QUADRIFLOW_CPU_S_PER_QUAD * n_quads > budget.left_s():
+            failures.append({"quadriflow_refused": f"{n_quads} quads would take about "
+                             f"{QUADRIFLOW_CPU_S_PER_QUAD * n_quads:.0f} CPU-s, "
+                             f"{budget.left_s():.0f} left"})
+            break
         try:
             quads = quadriflow(shell.vertices, shell.faces, n_quads, seed=seed)
         except ReconstructionFailed as exc:  # no quads at all: a failed try like the others
@@ -322,20 +436,38 @@ def _closed_quads(shell: Mesh, size: float, allow_split: bool = True,
         if check.ok(euler):
             return quads, check, "quadriflow"
         failures.append(check.as_dict())
-    if not allow_split:
+    if not fallback:
         raise QuadMeshNotClosed(f"QuadriFlow gave no closed quad mesh with Euler "
-                                f"characteristic {euler} (checks: {failures}); the "
-                                "triangle-split fallback is left to strategy=polygonal")
-    # Fallback, closed by construction: the shell decimated so that its triangles
-    # (edge ≈ 2·size) split into quads of about ``size``: area / (√3 size²) triangles.
-    n_tris = max(MIN_QUADS_PER_SHELL, int(shell.area_mm2 / (1.732 * size**2)))
+                                f"characteristic {euler} (checks: {failures})")
+    # Fallback, closed by construction: the shell decimated (topology kept) so that its
+    # triangles, paired into quads and split, give quads of PAIRED_QUAD_FACTOR × size:
+    # about area / (√3 (2 · factor · size)²) · 4 triangles of edge 2 · factor · size.
+    edge = 2.0 * PAIRED_QUAD_FACTOR * size
+    n_tris = max(MIN_QUADS_PER_SHELL, int(shell.area_mm2 / (0.433 * edge**2)))
     for v, f in (decimate(shell.vertices, shell.faces, n_tris), (shell.vertices, shell.faces)):
         if euler_characteristic(len(v), f) != euler:
+            failures.append({"decimated_euler": euler_characteristic(len(v), f)})
             continue
-        quads = split_triangles(v, f)
+        quads = paired_quads(v, f, max_fold_deg=PAIR_MAX_FOLD_DEG,
+                             max_corner_deg=PAIR_MAX_CORNER_DEG)
         check = check_quads(quads)
+        if check.volume_mm3 < 0:  # a cavity's shell winds inward: quads go outward
+            quads = QuadMesh(quads.vertices, quads.quads[:, ::-1].copy())
+            check = check_quads(quads)
         if check.ok(euler):
-            return quads, check, "split_triangles"
+            return quads, check, "paired_triangles"
         failures.append(check.as_dict())
     raise QuadMeshNotClosed(f"No closed quad mesh with Euler characteristic {euler}: "
-                               f"{failures}")
+                            f"{failures}")
+
+
+def subdivision_levels(quads: QuadMesh, size: float) -> int:
+    """Catmull-Clark levels for a quad mesh meant for quads of ``size`` mm: one more per
+    doubling of its median edge over ``size`` (a paired layout's quads are coarser, so
+    that it merges into fewer patches), so the samples stay about size / 2 apart."""
+    q = quads.quads
+    edges = quads.vertices[q] - quads.vertices[np.roll(q, -1, axis=1)]
+    median = float(np.median(np.linalg.norm(edges, axis=-1)))
+    extra = int(np.clip(np.round(np.log2(max(median, 1e-12) / size)), 0,
+                        MAX_SUBDIVISION_LEVELS - SUBDIVISION_LEVELS))
+    return SUBDIVISION_LEVELS + extra

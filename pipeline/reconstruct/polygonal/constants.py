@@ -53,6 +53,18 @@ QUADRIFLOW_TRIES_OVER_BUDGET: int = 2
 #: Catmull-Clark levels applied before the limit points are taken: a quad of the
 #: layout carries a (2^L + 1)² grid of limit points.
 SUBDIVISION_LEVELS: int = 1
+#: Most Catmull-Clark levels for a coarse (paired) layout: one more per doubling of
+#: its quads over the quad size.
+MAX_SUBDIVISION_LEVELS: int = 3
+#: Where QuadriFlow cannot close a shell, the shell is decimated (topology kept), its
+#: triangles paired into quads and split (quadmesh.paired_quads), for quads of this ×
+#: the quad size: coarser quads merge into fewer patches, the extra subdivision levels
+#: keep the samples as dense.
+PAIRED_QUAD_FACTOR: float = 2.0
+#: Two triangles are paired into a quad only if their normals differ by at most this
+#: and no corner of the quad exceeds the other (degrees).
+PAIR_MAX_FOLD_DEG: float = 40.0
+PAIR_MAX_CORNER_DEG: float = 150.0
 #: Limit points are moved onto the surface being covered when closer than this × quad size.
 PROJECTION_MAX_FRACTION: float = 1.0
 #: Largest patch side in quads (long patches curl; their interpolants wiggle).
@@ -66,7 +78,22 @@ SEWING_FRACTION_OF_QUAD: float = 0.02
 #: 4 free edges at 0.02 and 0.05, none at 0.1; a free edge fails the judge anyway, and a
 #: re-sew (~1 s) is cheaper than the judge plus a refined attempt.
 SEWING_RETRY_FRACTION_OF_QUAD: float = 0.1
+#: Where sewing leaves free edges, the merged patches within 2 quads of them are split
+#: into single quads and the shell sewn again, at most this many times, before the
+#: attempt fails.
+MAX_SEWING_REPAIRS: int = 2
 #: Retry loop: on a failed gate the quad size is multiplied by this.
 REFINE_FACTOR: float = 0.7
 #: Retry loop: at most this many attempts.
 MAX_ATTEMPTS: int = 3
+#: CPU seconds one attempt may take (layout, patches, sewing; checked between steps,
+#: so a step already running finishes: the judge is not started once it is spent).
+ATTEMPT_CPU_S: float = 60.0
+#: CPU seconds of the whole strategy (the reconstruct stage's 180 leave room for
+#: faceted after it under ``auto``).
+POLYGONAL_CPU_S: float = 120.0
+#: A further attempt is not started with less than this left of ``POLYGONAL_CPU_S``.
+MIN_ATTEMPT_CPU_S: float = 15.0
+#: QuadriFlow's CPU time per quad asked for, to refuse a try that cannot finish in the
+#: attempt's budget (measured: 36000 quads 65 s, 3200 quads 5.3 s on corpus shells).
+QUADRIFLOW_CPU_S_PER_QUAD: float = 1.8e-3

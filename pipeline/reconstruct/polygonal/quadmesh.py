@@ -21,7 +21,7 @@ from pipeline.core.unique import unique_int_rows, unique_ints
 from pipeline.errors import ReconstructionFailed
 
 __all__ = ["QuadMesh", "QuadLayout", "QuadCheck", "quadriflow", "check_quads", "shells",
-           "euler_characteristic", "split_triangles", "decimate"]
+           "euler_characteristic", "paired_quads", "split_polygons", "decimate"]
 
 
 @dataclass(frozen=True)
@@ -149,24 +149,122 @@ def _remesh_quadriflow(vertices: np.ndarray, faces: np.ndarray, n_quads: int,
     return v.reshape(-1, 3), q.reshape(-1, 4)
 
 
-def split_triangles(vertices: np.ndarray, faces: np.ndarray) -> QuadMesh:
-    """Every triangle into three quads (corner, edge midpoints, centroid).
+def paired_quads(vertices: np.ndarray, faces: np.ndarray, *,
+                 max_fold_deg: float, max_corner_deg: float) -> QuadMesh:
+    """An all-quad mesh of a closed triangle shell with its topology, by construction.
 
-    A closed, manifold triangle mesh always gives a closed, manifold pure-quad
-    mesh with the same Euler characteristic (one Catmull-Clark step of a
-    triangle mesh): the fallback where QuadriFlow fails a check.
+    Neighbouring triangles are first paired into quads (a greedy matching, squarest
+    and flattest pairs first; a pair is refused where the two normals differ by more
+    than ``max_fold_deg`` or a corner of the quad would exceed ``max_corner_deg`` or be
+    reflex), then every quad is split into four and every unpaired triangle into three
+    (:func:`split_polygons`): one Catmull-Clark step of a quad-dominant mesh, which on a
+    closed, manifold shell is closed and manifold with the same Euler characteristic.
+    Pairing first halves the patches the layout merges into (the voxel frame of the
+    tests: 1,230 decimated triangles split alone gave 1,223 patches, paired 576).
+    Triangles are paired only where the result is a fair quad, so on a decimated mesh
+    (uneven triangles) a third or more stay triangles.
     """
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
-    directed = np.stack([f, np.roll(f, -1, axis=1)], axis=-1).reshape(-1, 2)
-    edges, _, edge_of, _ = unique_int_rows(np.sort(directed, axis=1))
-    edge_of = edge_of.reshape(-1, 3) + len(v)
-    centre = np.arange(len(f)) + len(v) + len(edges)
-    points = np.concatenate([v, v[edges].mean(axis=1), v[f].mean(axis=1)])
-    quads = np.concatenate([
-        np.stack([f[:, i], edge_of[:, i], centre, edge_of[:, (i + 2) % 3]], axis=1)
-        for i in range(3)])
-    return QuadMesh(points, quads)
+    f1, s1, f2, s2 = _interior_edges(f)
+    # tri1 = (a, b, c) with a = f[f1, s1]; tri2 runs b -> a -> d: the quad is (a, d, b, c)
+    a, b, c = (f[f1, (s1 + i) % 3] for i in range(3))
+    d = f[f2, (s2 + 2) % 3]
+    quads = np.stack([a, d, b, c], axis=1)
+    p = v[quads]
+    normal = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
+    convex = np.ones(len(quads), dtype=bool)
+    worst = np.zeros(len(quads))
+    for i in range(4):
+        e_next, e_prev = p[:, (i + 1) % 4] - p[:, i], p[:, (i - 1) % 4] - p[:, i]
+        convex &= np.einsum("ij,ij->i", np.cross(e_next, e_prev), normal) > 0
+        worst = np.maximum(worst, _angle_deg(e_next, e_prev))
+    fold = _angle_deg(np.cross(v[b] - v[a], v[c] - v[a]), np.cross(v[a] - v[b], v[d] - v[b]))
+    ok = convex & (fold <= max_fold_deg) & (worst <= max_corner_deg)
+    kept = _matching(np.flatnonzero(ok), (worst - 90.0 + fold), f1, f2, len(f))
+    used = np.zeros(len(f), dtype=bool)
+    used[f1[kept]] = used[f2[kept]] = True
+    return split_polygons(v, quads[kept], f[~used])
+
+
+def _matching(candidates: np.ndarray, cost: np.ndarray, f1: np.ndarray, f2: np.ndarray,
+              n_faces: int) -> list[int]:
+    """Edges (indices into ``f1``/``f2``) pairing faces: greedy by increasing ``cost``,
+    then augmenting paths of three edges (free – paired – free) while any is left.
+    On the voxel-soup bracket's 2,000 decimated triangles it paired 1,332 (greedy alone
+    1,288; a maximum matching, networkx, 1,338 in 0.9 s instead of 9 ms)."""
+    order = candidates[np.argsort(cost[candidates], kind="stable")].tolist()
+    mate = [-1] * n_faces  # the edge pairing each face
+    around: list[list[int]] = [[] for _ in range(n_faces)]
+    a_of, b_of = f1.tolist(), f2.tolist()
+    for e in order:
+        around[a_of[e]].append(e)
+        around[b_of[e]].append(e)
+        if mate[a_of[e]] < 0 and mate[b_of[e]] < 0:
+            mate[a_of[e]] = mate[b_of[e]] = e
+
+    def other(e: int, face: int) -> int:
+        return b_of[e] if a_of[e] == face else a_of[e]
+
+    changed = True
+    while changed:
+        changed = False
+        for t1 in range(n_faces):
+            if mate[t1] >= 0:
+                continue
+            for e12 in around[t1]:
+                t2 = other(e12, t1)
+                e23 = mate[t2]
+                t3 = other(e23, t2)
+                e34 = next((e for e in around[t3] if e != e23 and mate[other(e, t3)] < 0
+                            and other(e, t3) != t1), -1)
+                if e34 >= 0:
+                    t4 = other(e34, t3)
+                    mate[t1] = mate[t2] = e12
+                    mate[t3] = mate[t4] = e34
+                    changed = True
+                    break
+    return sorted({e for e in mate if e >= 0})
+
+
+def _interior_edges(faces: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(f1, s1, f2, s2): the two faces and their local sides of every edge with two faces."""
+    directed = np.stack([faces, np.roll(faces, -1, axis=1)], axis=-1).reshape(-1, 2)
+    _, _, inverse, counts = unique_int_rows(np.sort(directed, axis=1))
+    order = np.argsort(inverse, kind="stable")
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])[counts == 2]
+    first, second = order[starts], order[starts + 1]
+    return first // 3, first % 3, second // 3, second % 3
+
+
+def _angle_deg(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    cos = np.einsum("ij,ij->i", x, y) / (np.linalg.norm(x, axis=1) * np.linalg.norm(y, axis=1)
+                                         + 1e-300)
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def split_polygons(vertices: np.ndarray, quads: np.ndarray, triangles: np.ndarray) -> QuadMesh:
+    """Every quad into four and every triangle into three quads (corner, edge midpoints,
+    centroid): the all-quad refinement of a closed quad-dominant mesh, closed and
+    manifold with the same Euler characteristic when the input is."""
+    v = np.asarray(vertices, dtype=np.float64)
+    polygons = [np.asarray(quads, dtype=np.int64).reshape(-1, 4),
+                np.asarray(triangles, dtype=np.int64).reshape(-1, 3)]
+    halves = [np.stack([p, np.roll(p, -1, axis=1)], axis=-1).reshape(-1, 2) for p in polygons]
+    edges, _, edge_of, _ = unique_int_rows(np.sort(np.concatenate(halves), axis=1))
+    points = [v, v[edges].mean(axis=1)]
+    out = []
+    first_edge, first_centre = 0, len(v) + len(edges)
+    for poly in polygons:
+        k = poly.shape[1]
+        own = edge_of[first_edge:first_edge + k * len(poly)].reshape(-1, k) + len(v)
+        centre = np.arange(len(poly)) + first_centre
+        points.append(v[poly].mean(axis=1))
+        out += [np.stack([poly[:, i], own[:, i], centre, own[:, (i - 1) % k]], axis=1)
+                for i in range(k)]
+        first_edge += k * len(poly)
+        first_centre += len(poly)
+    return QuadMesh(np.concatenate(points), np.concatenate(out))
 
 
 def decimate(vertices: np.ndarray, faces: np.ndarray, n_faces: int) -> tuple[np.ndarray,

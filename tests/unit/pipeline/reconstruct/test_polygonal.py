@@ -233,7 +233,7 @@ def test_quadriflow_tries_denser_seeds_within_the_quad_budget(monkeypatch, n_tar
     tris = np.concatenate([CUBE_Q[:, [0, 1, 2]], CUBE_Q[:, [0, 2, 3]]])
     size = float(np.sqrt(6.0 / n_target))  # the unit cube's area over size² = n_target
     with pytest.raises(build.QuadMeshNotClosed, match="Euler characteristic 2"):
-        build._closed_quads(Mesh(CUBE_V, tris), size, allow_split=False)
+        build._closed_quads(Mesh(CUBE_V, tris), size, fallback=False)
     assert [seed for _, seed in asked] == list(range(n_tries))
     assert [n for n, _ in asked] == [int(n_target * QUADRIFLOW_DENSER**k)
                                      for k in range(n_tries)]

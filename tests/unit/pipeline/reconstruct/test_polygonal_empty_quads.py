@@ -40,7 +40,7 @@ def test_closed_quads_records_empty_quadriflow_tries_and_gives_up_cleanly():
     """Every seed is tried; the attempt fails with QuadMeshNotClosed naming the
     QuadriFlow error (the retry loop's own failure), not a ctypes ValueError."""
     with pytest.raises(build.QuadMeshNotClosed, match="QuadriFlow produced an empty"):
-        build._closed_quads(Mesh(SLIVER_V, SLIVER_F), 1.0, allow_split=False)
+        build._closed_quads(Mesh(SLIVER_V, SLIVER_F), 1.0, fallback=False)
 
 
 def _torus_with_sliver_cavity() -> Mesh:
@@ -65,8 +65,7 @@ def test_build_leaves_out_a_cavity_smaller_than_a_quad_and_reports_it():
     surface = _torus_with_sliver_cavity()
     bodies = split_bodies(surface)
     assert len(bodies) == 1 and len(bodies[0].cavities) == 1
-    shape, info, layout = build._build(surface, bodies, 4.0, lambda *a: None, (0.0, 1.0),
-                                       allow_split=False)
+    shape, info, layout = build._build(surface, bodies, 4.0, lambda *a: None, (0.0, 1.0))
     check = check_shape(shape)
     assert check.valid and check.closed and check.n_solids == 1 and check.n_shells == 1
     assert check.volume_mm3 == pytest.approx(2 * np.pi**2 * 30.0 * 8.0**2, rel=0.02)
