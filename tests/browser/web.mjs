@@ -255,7 +255,7 @@ async function mainPhase(page, allow) {
 
   // 4. Key figures of the report.
   const figures = await page.locator("table.figures").innerText();
-  for (const label of ["Strategy", "Faces", "Volume", "Volume deviation", "Stiffness ratio"]) {
+  for (const label of ["Strategy", "Faces", "Edit check", "Islands dropped", "Volume", "Volume deviation", "Stiffness ratio"]) {
     check(`figure: ${label}`, figures.includes(label), figures);
   }
   check("figure values filled", /faceted/.test(figures) && /mm³/.test(figures), figures);

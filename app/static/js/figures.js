@@ -30,6 +30,7 @@ const FIGURES = [
   ["Valid solid", (r) => r.valid_solid == null ? "—" : (r.valid_solid ? "yes" : "NO") + (r.n_solids != null ? ` · ${r.n_solids} solid${r.n_solids === 1 ? "" : "s"}` : "")],
   ["Faces", (r) => facesText(r), (r) => r.n_faces],
   ["Edit check", (r) => editText(r)],
+  ["Islands dropped", (r) => r.islands_dropped?.count ? `${r.islands_dropped.count} (${num(r.islands_dropped.volume_mm3, 2)} mm³, ${num(r.islands_dropped.volume_pct, 2)} % of the volume)` : "0"],
   ["Volume", (r) => `${num(r.volume_mm3, 0)} mm³`, (r) => r.volume_mm3],
   ["Volume deviation", (r) => pct(r.volume_deviation_pct), (r) => r.volume_deviation_pct, "pp"],
   ["Distance p95 / max", (r) => r.distance ? `${num(r.distance.p95_mm, 3)} / ${num(r.distance.max_mm, 3)} mm` : "—"],
