@@ -45,8 +45,10 @@ UNIFY_ANGULAR_TOLERANCE_RAD: float = 1e-6
 TESSELLATION_DEFLECTION_FRACTION: float = 1e-3
 #: Relative precision of every B-Rep volume (BRepGProp's adaptive integration, per
 #: face): the default non-adaptive rule gave -1.90 % where eps = 1e-6 gave -1.25 % on a
-#: 51-face B-spline solid.
-VOLUME_INTEGRATION_EPS: float = 1e-6
+#: 51-face B-spline solid. On the nacelle hinge's 216 B-spline faces (load 10): default
+#: 62,051.7 mm³ in 5.2 s; 1e-4 61,782.7 in 7.4 s; 1e-5 61,783.3 in 15.7 s; 1e-6 61,784.0
+#: in 35.9 s. 1e-4 is 2e-5 off the finest for 1.4x the default's time.
+VOLUME_INTEGRATION_EPS: float = 1e-4
 #: Tessellation angular deflection (radians).
 TESSELLATION_ANGULAR_DEFLECTION_RAD: float = 0.5
 

@@ -346,7 +346,8 @@ def face_area(face: Any) -> float:
 def shape_volume(shape: TopoDS_Shape, *, eps: float = VOLUME_INTEGRATION_EPS) -> float:
     """Volume in mm^3, negative for an inside-out solid: BRepGProp's adaptive Gauss
     integration to the relative precision ``eps`` per face (the default, non-adaptive
-    integration was 0.65 % off on a 51-face B-spline solid, DESIGN §5)."""
+    integration was 0.65 % off on a 51-face B-spline solid, DESIGN §5, and 0.43 % on the
+    nacelle hinge's 216 faces)."""
     props = GProp_GProps()
     BRepGProp.VolumeProperties_s(shape, props, eps)
     return float(props.Mass())
