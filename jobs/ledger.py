@@ -463,12 +463,19 @@ class Ledger:
 
     # -- artifacts ---------------------------------------------------------
 
-    def put_artifact(self, job_id: str, name: str, *, size: int, media_type: str, sha256: str
-                     ) -> None:
-        """Record an artifact; a second call for the same name replaces the row."""
+    def put_artifact(self, job_id: str, name: str, *, size: int, media_type: str, sha256: str,
+                     attempt: int | None = None) -> bool:
+        """Record an artifact; a second call for the same name replaces the row. With
+        ``attempt``: only while that attempt holds the running job (False and nothing
+        written otherwise: a stale attempt cannot relist the live one's files)."""
         for _ in range(3):
             try:
                 with self._session() as session:
+                    if attempt is not None:
+                        job = session.get(Job, job_id, with_for_update=True)
+                        if job is None or job.attempts != attempt \
+                                or job.status != JobStatus.RUNNING.value:
+                            return False
                     row = session.scalar(
                         select(Artifact).where(Artifact.job_id == job_id, Artifact.name == name)
                     )
@@ -477,7 +484,7 @@ class Ledger:
                         session.add(row)
                     row.size, row.media_type, row.sha256 = size, media_type, sha256
                     row.created_at = utcnow()
-                return
+                return True
             except IntegrityError:
                 continue  # a concurrent insert of the same name won; update it instead
         raise RuntimeError(f"could not record artifact {name} of job {job_id}")

@@ -317,9 +317,7 @@ def _run(rt: Runtime, job: JobView) -> None:
         output = run_variant(analysis, inputs, params, on_progress, on_warning=on_warning)
     else:
         output = run_pipeline(inputs, params, on_progress=on_progress, on_warning=on_warning)
-    holder = rt.ledger.holders([job.id]).get(job.id)
-    if holder is None or holder.status is not JobStatus.RUNNING \
-            or holder.attempts != job.attempts:
+    if not _still_holds(rt, job):
         raise JobCancelled(job.id)  # cancelled, failed or re-queued meanwhile: store nothing
     stored = []
     try:
@@ -328,18 +326,28 @@ def _run(rt: Runtime, job: JobView) -> None:
         if output.state is not None:  # private: for variants, never listed as an artifact
             rt.storage.put_bytes(job.id, "state", ANALYSIS_STATE, output.state)
     except OSError as exc:
-        rt.storage.delete_area(job.id, "artifacts")
-        rt.storage.delete_area(job.id, "state")
+        if _still_holds(rt, job):  # else the files may be the live attempt's: leave them
+            rt.storage.delete_area(job.id, "artifacts")
+            rt.storage.delete_area(job.id, "state")
         raise ArtifactWriteFailed(exc.errno, f"{type(exc).__name__}: {exc}") from exc
     for item in stored:  # only now visible: all artifacts or none
-        rt.ledger.put_artifact(job.id, item.name, size=item.size, media_type=item.media_type,
-                               sha256=item.sha256)
+        if not rt.ledger.put_artifact(job.id, item.name, size=item.size,
+                                      media_type=item.media_type, sha256=item.sha256,
+                                      attempt=job.attempts):
+            raise JobCancelled(job.id)  # another attempt holds the job now: list nothing
     try:
         done = rt.ledger.finish(job.id, JobStatus.SUCCEEDED, attempt=job.attempts)
     except IllegalTransition as exc:
         raise JobCancelled(job.id) from exc
     jlog.info("job succeeded", extra={"stage": "done"})
     notify(done)
+
+
+def _still_holds(rt: Runtime, job: JobView) -> bool:
+    """Whether ``job``'s attempt still holds the running job (the fencing token)."""
+    holder = rt.ledger.holders([job.id]).get(job.id)
+    return holder is not None and holder.status is JobStatus.RUNNING \
+        and holder.attempts == job.attempts
 
 
 class ParentStateMissing(PipelineError):

@@ -93,6 +93,11 @@ def test_a_late_first_attempt_writes_nothing_after_the_job_was_started_again(
     with pytest.raises(IllegalTransition):
         rt.ledger.finish(job.id, JobStatus.SUCCEEDED, attempt=1)
     assert rt.ledger.record_progress(job.id, "export", 0.9, attempt=2) is JobStatus.RUNNING
+    assert not rt.ledger.put_artifact(job.id, "model.step", size=1, media_type="model/step",
+                                      sha256="a" * 64, attempt=1)  # the late one lists nothing
+    assert rt.ledger.put_artifact(job.id, "model.step", size=2, media_type="model/step",
+                                  sha256="b" * 64, attempt=2)
+    assert [a.sha256 for a in rt.ledger.get(job.id).artifacts] == ["b" * 64]  # type: ignore[union-attr]
     rt.ledger.finish(job.id, JobStatus.FAILED, error_code="x", error_message="y", attempt=2)
     done = rt.ledger.get(job.id)
     assert done is not None and done.status is JobStatus.FAILED and done.attempts == 2
