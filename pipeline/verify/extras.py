@@ -284,7 +284,8 @@ def verify_extras(input_mesh: Mesh, exported: ExportResult, load_case: LoadCase 
     stats = fea.stats
     quality = {k: stats.get(k) for k in ("source", "order", "order_requested", "n_tets",
                                          "n_nodes", "min_sicn", "mean_sicn", "n_inverted",
-                                         "sicn_histogram", "element_size_mm")}
+                                         "sicn_histogram", "element_size_mm",
+                                         "min_sicn_before_optimise", "optimise")}
     quality["source"] = quality["source"] or "step"
     quality["groups"] = exported.fea_groups
     glb_info = glb_report(exported.artifacts["preview.glb"])
