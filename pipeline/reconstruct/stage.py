@@ -72,24 +72,26 @@ def reconstruct(inputs: ReconstructInputs, *,
                   product_name="to2cad_part")
     attempts: list[dict[str, Any]] = []
     for k, strategy in enumerate(order):
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.process_time()
         sub = _share(progress, k, len(order), strategy)
         try:
             result = STRATEGIES[strategy](inputs, judge, sub)
         except PipelineError as exc:
             attempts.append({"strategy": strategy.value, "passed": False, "error": exc.message,
-                             "gates": [], "seconds": time.perf_counter() - t0})
+                             "gates": [], "seconds": time.perf_counter() - t0,
+                             "cpu_seconds": time.process_time() - cpu0})
             continue
         except Exception as exc:  # an OCC/gmsh failure we did not anticipate
             reraise_if_host(exc)
             attempts.append({"strategy": strategy.value, "passed": False,
                              "error": f"{type(exc).__name__}: {exc}", "gates": [],
-                             "seconds": time.perf_counter() - t0})
+                             "seconds": time.perf_counter() - t0,
+                             "cpu_seconds": time.process_time() - cpu0})
             continue
         judged = result.judged
         attempts.append({"strategy": strategy.value, "passed": judged.passed,
                          "gates": judged.gates_as_dicts(), "seconds": time.perf_counter() - t0,
-                         "n_faces": judged.check.n_faces,
+                         "cpu_seconds": time.process_time() - cpu0, "n_faces": judged.check.n_faces,
                          **({"attempts": [dict(a) for a in result.attempts]}
                             if result.attempts else {})})
         if judged.passed:
