@@ -62,16 +62,19 @@ def _companions(stl: Path) -> dict[str, bytes]:
 
 
 def _attempts(report: dict) -> str:
-    """'analytical: failed gates a, b; polygonal: passed' — why each strategy won or lost."""
+    """'analytical: failed gates a, b (12 s); polygonal: passed (40 s: 31 + 9)' — why each
+    strategy won or lost, its seconds and, for polygonal, each of its attempts' seconds."""
     parts = []
     for a in report.get("attempts", []):
+        inner = [f"{x.get('seconds', 0):.0f}" for x in a.get("attempts", [])]
+        took = f" ({a.get('seconds', 0):.0f} s{': ' + ' + '.join(inner) if inner else ''})"
         if a.get("passed"):
-            parts.append(f"{a['strategy']}: passed")
+            parts.append(f"{a['strategy']}: passed{took}")
         elif a.get("error"):
-            parts.append(f"{a['strategy']}: {str(a['error'])[:60]}")
+            parts.append(f"{a['strategy']}: {str(a['error'])[:60]}{took}")
         else:
             failed = [g["name"] for g in a.get("gates", []) if not g.get("passed")]
-            parts.append(f"{a['strategy']}: failed {', '.join(failed)}")
+            parts.append(f"{a['strategy']}: failed {', '.join(failed)}{took}")
     return "; ".join(parts)
 
 
