@@ -100,6 +100,7 @@ def polygonal(inputs: ReconstructInputs, judge: Judge,
     best_info: dict[str, Any] = {}
     best_layout: QuadLayout | None = None
     budget = CpuBudget(POLYGONAL_CPU_S)
+    pinched: set[tuple[int, float]] = set()  # shells QuadriFlow could not close
     for k in range(MAX_ATTEMPTS):
         t0 = time.perf_counter()
         reuse = layout if k == 0 else None
@@ -114,7 +115,7 @@ def polygonal(inputs: ReconstructInputs, judge: Judge,
         span = (k / MAX_ATTEMPTS, (k + 1) / MAX_ATTEMPTS)
         try:
             shape, info, used = _build(surface, bodies, size, progress, span, reuse=reuse,
-                                       budget=attempt)
+                                       budget=attempt, pinched=pinched)
             attempt.check("judge")
             progress("judge", span[0] + 0.8 * (span[1] - span[0]))
             judged = judge(shape, pcurves=STEP_PCURVES)
@@ -195,7 +196,9 @@ def _score(judged: Judged) -> tuple[int, int]:
 
 def _build(surface: Mesh, bodies: list[Body], size: float, progress: ProgressFn,
            span: tuple[float, float], *, reuse: QuadLayout | None = None,
-           budget: CpuBudget | None = None) -> tuple[Any, dict[str, Any], QuadLayout]:
+           budget: CpuBudget | None = None,
+           pinched: set[tuple[int, float]] | None = None,
+           ) -> tuple[Any, dict[str, Any], QuadLayout]:
     """One candidate solid (compound for several bodies), its facts and its quads.
 
     Every shell's quad layout is found and checked (closed, manifold, the shell's Euler
@@ -203,8 +206,12 @@ def _build(surface: Mesh, bodies: list[Body], size: float, progress: ProgressFn,
     OCC work. With ``reuse``, each shell takes the layout's quads matched to it (when
     they pass those checks); the others are remeshed. ``budget`` is checked between
     steps: an attempt over its CPU budget stops there (:class:`AttemptOverBudget`).
+    ``pinched`` holds the shells (faces, area) QuadriFlow could not close in an earlier
+    attempt: they go straight to the paired layout (a smaller size pinches as much,
+    and the voxel-soup bracket's two failed tries cost 52 CPU-s); new ones are added.
     """
     budget = budget if budget is not None else CpuBudget(float("inf"))
+    pinched = pinched if pinched is not None else set()
     t = {"quad_remesh": 0.0, "limit_points": 0.0, "layout": 0.0, "patches": 0.0, "sew": 0.0}
     width = span[1] - span[0]
     shells, dropped = _shells_at_size(surface, bodies, size)
@@ -214,7 +221,11 @@ def _build(surface: Mesh, bodies: list[Body], size: float, progress: ProgressFn,
     for i, shell in enumerate(flat):
         progress(f"quad remesh shell {i + 1}/{len(flat)}", span[0] + 0.3 * width * i / len(flat))
         t0 = time.perf_counter()
-        layouts.append(_closed_quads(shell, size, given[i], budget=budget))
+        key = (shell.n_faces, round(shell.area_mm2, 6))
+        layouts.append(_closed_quads(shell, size, given[i], budget=budget,
+                                     quadriflow_first=key not in pinched))
+        if layouts[-1][2] == "paired_triangles":
+            pinched.add(key)
         t["quad_remesh"] += time.perf_counter() - t0
     solids, shells_info = [], []
     n_quads = n_patches = n_repaired = 0
@@ -397,13 +408,14 @@ class QuadMeshNotClosed(ReconstructionFailed):
 
 
 def _closed_quads(shell: Mesh, size: float, given: QuadMesh | None = None, *,
-                  fallback: bool = True,
+                  fallback: bool = True, quadriflow_first: bool = True,
                   budget: CpuBudget | None = None) -> tuple[QuadMesh, Any, str]:
     """A closed, manifold quad mesh of ``shell`` with its Euler characteristic.
 
     ``given`` quads (a parent's layout, carried onto this shell) first, if they pass
-    the checks; then QuadriFlow, with a denser target and another seed on a failed check
-    (QuadriFlow can pinch thin handles shut: Euler characteristic off), each try
+    the checks; then (if ``quadriflow_first``) QuadriFlow, with a denser target and
+    another seed on a failed check (QuadriFlow can pinch thin handles shut: Euler
+    characteristic off), each try
     refused that would not fit in ``budget``; else (if ``fallback``) the shell
     decimated with its topology kept, its triangles paired into quads and split
     (:func:`paired_quads`), closed with the shell's topology by construction.
@@ -417,7 +429,7 @@ def _closed_quads(shell: Mesh, size: float, given: QuadMesh | None = None, *,
             return given, check, "parent_layout"
         failures.append({"parent_layout": check.as_dict()})
     target = min(MAX_QUADS, max(MIN_QUADS_PER_SHELL, int(round(shell.area_mm2 / size**2))))
-    for attempt, seed in enumerate(QUADRIFLOW_SEEDS):
+    for attempt, seed in enumerate(QUADRIFLOW_SEEDS if quadriflow_first else ()):
         n_quads = int(target * QUADRIFLOW_DENSER**attempt)
         if attempt >= QUADRIFLOW_TRIES_OVER_BUDGET and n_quads > MAX_QUADS:
             break

@@ -113,3 +113,27 @@ def test_cube_of_paired_triangles_is_a_mesh_the_layout_accepts():
     quads, check, method = build._closed_quads(mesh, 2.0, fallback=True,
                                                budget=build.CpuBudget(0.0))
     assert method == "paired_triangles" and check.ok(2)
+
+
+def test_a_shell_quadriflow_could_not_close_skips_it_on_the_next_attempt(monkeypatch):
+    calls: list[int] = []
+    monkeypatch.setattr(build, "quadriflow", _pinching(calls))
+    frame = voxel_frame()
+    pinched: set = set()
+    layouts = []
+    monkeypatch.setattr(build, "_closed_quads",
+                        lambda *a, _f=build._closed_quads, **k: layouts.append(k) or _f(*a, **k))
+
+    class Stop(Exception):
+        pass
+
+    def stop(*a, **k):  # after the layouts: only they matter here
+        raise Stop
+
+    monkeypatch.setattr(build, "limit_grids", stop)
+    for size in (1.0, 0.7):
+        with pytest.raises(Stop):
+            build._build(frame, split_bodies(frame), size, lambda *a: None, (0.0, 1.0),
+                         pinched=pinched)
+    assert len(calls) == 3 and len(pinched) == 1  # QuadriFlow's seeds on the first only
+    assert [k["quadriflow_first"] for k in layouts] == [True, False]
