@@ -31,7 +31,7 @@ from pipeline.decompose.ideal import (
     hole_cuts,
     on_primitives,
 )
-from pipeline.decompose.sheets import Decomposition, decompose
+from pipeline.decompose.sheets import Decomposition
 from pipeline.decompose.stage import run_decompose
 from pipeline.errors import ExportFailed, PipelineError, ReconstructionFailed
 from pipeline.export.fea.sizing import fea_sizing
@@ -274,9 +274,10 @@ def _shape_to_cover(analysis: Analysis, params: ReconstructParams,
     judged = replace(prepared, mesh=scaled.prepared.mesh, bodies=scaled.prepared.bodies,
                      reference=scaled.prepared.reference)
     artifacts = {SKELETON_PLY: skeleton_ply(scaled.axis), MEDIAL_NPZ: axis_to_npz(scaled.axis)}
-    # the sheets' radius fields scale with the axis (a re-run on the scaled radii); only
+    # the members keep their centres and their radii scale (no new decomposition); only
     # the analytical strategy reads them
-    decomposition = decompose(scaled.axis) if analysis.decomposition is not None and \
+    decomposition = analysis.decomposition.radii_scaled(scale) \
+        if analysis.decomposition is not None and \
         params.strategy in _DECOMPOSITION_STRATEGIES else None
     layout = None
     if analysis.quad_layout is not None and scaled.surface is not None:

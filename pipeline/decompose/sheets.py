@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import io
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -108,6 +108,13 @@ class Decomposition:
     sheets: tuple[Sheet, ...] = ()
     struts: tuple[Strut, ...] = ()
     report: dict[str, Any] = field(default_factory=dict)
+
+    def radii_scaled(self, scale: float) -> Decomposition:
+        """The same sheets and struts with every radius × ``scale`` (a thickness variant:
+        the balls keep their centres, so the decomposition keeps its members)."""
+        sheets = tuple(replace(s, radii=s.radii * scale) for s in self.sheets)
+        struts = tuple(replace(t, radii=t.radii * scale) for t in self.struts)
+        return Decomposition(sheets, struts, dict(self.report, radii_scaled_by=scale))
 
     def to_npz_bytes(self) -> bytes:
         """Compressed npz of every array plus a JSON header (schema, loop kinds, report)."""

@@ -20,6 +20,7 @@ from pipeline.core.mesh import Mesh
 from pipeline.core.topology import Body
 from pipeline.decompose.ideal import IdealGeometry
 from pipeline.decompose.sheets import Decomposition
+from pipeline.errors import ReconstructionFailed
 from pipeline.medial.axis import MedialAxis
 from pipeline.params import ReconstructParams
 from pipeline.progress import ProgressFn
@@ -28,7 +29,7 @@ from pipeline.reconstruct.gates import Judge, Judged
 if TYPE_CHECKING:  # polygonal imports this module
     from pipeline.reconstruct.polygonal.quadmesh import QuadLayout
 
-__all__ = ["ReconstructInputs", "StrategyResult", "StrategyFn"]
+__all__ = ["ReconstructInputs", "StrategyResult", "StrategyFn", "StrategyRefused"]
 
 
 @dataclass(frozen=True)
@@ -84,6 +85,15 @@ class StrategyResult:
         ``warnings``."""
         return {**self.details, "attempts": [dict(a) for a in self.attempts],
                 "warnings": list(self.warnings)}
+
+
+class StrategyRefused(ReconstructionFailed):
+    """A strategy's refusal that carries JSON-ready ``details`` for its entry in
+    ``attempts`` (what it planned, and why it stopped)."""
+
+    def __init__(self, message: str, details: Mapping[str, Any]) -> None:
+        super().__init__(message)
+        self.details = dict(details)
 
 
 #: A strategy: builds candidates, has them judged, returns the one it stands by.

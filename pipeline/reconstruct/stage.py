@@ -24,7 +24,7 @@ from pipeline.kernels.occ import ShapeCheck
 from pipeline.params import Strategy
 from pipeline.progress import ProgressFn, guard, reraise_if_host
 from pipeline.reconstruct.analytical.build import analytical
-from pipeline.reconstruct.contract import ReconstructInputs, StrategyFn
+from pipeline.reconstruct.contract import ReconstructInputs, StrategyFn, StrategyRefused
 from pipeline.reconstruct.faceted import faceted
 from pipeline.reconstruct.gates import Judge
 from pipeline.reconstruct.polygonal.build import polygonal
@@ -79,7 +79,8 @@ def reconstruct(inputs: ReconstructInputs, *,
         except PipelineError as exc:
             attempts.append({"strategy": strategy.value, "passed": False, "error": exc.message,
                              "gates": [], "seconds": time.perf_counter() - t0,
-                             "cpu_seconds": time.process_time() - cpu0})
+                             "cpu_seconds": time.process_time() - cpu0,
+                             **(exc.details if isinstance(exc, StrategyRefused) else {})})
             continue
         except Exception as exc:  # an OCC/gmsh failure we did not anticipate
             reraise_if_host(exc)

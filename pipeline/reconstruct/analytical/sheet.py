@@ -7,8 +7,8 @@ every ``KNOT_SPACING_FRACTION`` of the outline's size) — smooth by
 construction. Top and bottom are B-spline surfaces through mid ± r·n_mid on a
 grid (``GeomAPI_PointsToBSplineSurface``); with four ruled side faces between
 their boundary iso-curves they are sewn into a slab, which is then cut to the
-part's outline (the boundary of its upward-facing faces, projected and
-simplified) by a prism (``BRepAlgoAPI_Common``).
+member's outline (its footprint, :mod:`.plates`) by a prism (``BRepAlgoAPI_Common``),
+and the result's volume checked against outline area × thickness.
 """
 
 from __future__ import annotations
@@ -20,13 +20,11 @@ import numpy as np
 from scipy.interpolate import LSQBivariateSpline
 from scipy.spatial import cKDTree
 
-from pipeline.core.mesh import Mesh
-from pipeline.core.topology import boundary_loops
 from pipeline.errors import ReconstructionFailed
 from pipeline.kernels.bspline import interpolated_surface, prism_of_rings, slab_between
-from pipeline.kernels.occ import boolean
+from pipeline.kernels.occ import boolean, shape_volume
 
-__all__ = ["Frame", "sheet_frame", "outline_loops", "thick_sheet"]
+__all__ = ["Frame", "sheet_frame", "thick_sheet", "simplify_ring", "signed_area"]
 
 #: Interior spline knots about every this fraction of the outline's larger side.
 KNOT_SPACING_FRACTION = 0.2
@@ -39,10 +37,6 @@ OUTLINE_TOLERANCE_FRACTION = 0.004
 #: Radius samples more than this fraction below the thickness fit are left out of it.
 RADIUS_LOW_OUTLIER = 0.05
 RADIUS_REFITS = 5
-#: Faces whose normal is within acos(this) of the sheet normal form the footprint.
-UP_FACING_COS = 0.3
-#: Footprint loops smaller than this fraction of the outer loop's area are dropped.
-MIN_LOOP_AREA_FRACTION = 1e-3
 #: Sewing tolerance of the slab faces (mm).
 SLAB_SEWING_MM = 1e-3
 #: Ghost samples of a spline fit: a lattice of this many points per knot interval (each
@@ -53,6 +47,9 @@ SLAB_SEWING_MM = 1e-3
 #: there reached 10^6 mm (the corner tetrahedron), a slab OCC's boolean never finished.
 GHOST_SAMPLES_PER_KNOT = 4
 GHOST_CLEARANCE_FRACTION = 0.25
+#: The trimmed sheet must hold at least this fraction (and at most its inverse) of its
+#: outline area x mean thickness: OCC's common returned 518 mm³ of a 23,200 mm³ box sheet.
+MIN_TRIM_VOLUME_RATIO = 0.7
 #: A fitted mid-surface or thickness leaving the medial points' range by more than this
 #: fraction of the outline size is refused before any kernel call.
 MAX_FIT_EXCURSION_FRACTION = 0.5
@@ -81,35 +78,6 @@ def sheet_frame(centers: np.ndarray) -> Frame:
     e1, e2 = vt[0], vt[1]
     n = np.cross(e1, e2)
     return Frame(origin, e1, e2, n / np.linalg.norm(n))
-
-
-def outline_loops(mesh: Mesh, frame: Frame, tol_mm: float) -> tuple[list[np.ndarray], float]:
-    """Closed (k, 2) uv loops of the part's footprint, outer first, and the ratio
-    (projected area of the up-facing faces) / (footprint area): ~1 for a thickened
-    height field, larger where the surface folds over itself."""
-    tri = mesh.triangles
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    unit = cross / np.maximum(np.linalg.norm(cross, axis=1), 1e-300)[:, None]
-    projected = 0.5 * float((cross @ frame.n).clip(min=0).sum())
-    # Near-vertical faces (sides, hole walls) are left out of the up-facing region: their
-    # slight tilts made tiny loops that the prism then cut as holes.
-    up = unit @ frame.n > UP_FACING_COS
-    loops, _ = boundary_loops(mesh.faces[up])
-    uv = frame.uvw(mesh.vertices)[:, :2]
-    rings = [_simplify(uv[lp], tol_mm) for lp in loops if len(lp) >= 3]
-    rings = [r for r in rings if len(r) >= 3]
-    if not rings:
-        raise ReconstructionFailed("The part has no footprint over its mid-plane.")
-    outer = max(abs(_signed_area(r)) for r in rings)
-    rings = [r for r in rings if abs(_signed_area(r)) >= MIN_LOOP_AREA_FRACTION * outer]
-    areas = [_signed_area(r) for r in rings]
-    order = np.argsort(-np.abs(areas))
-    rings = [rings[i] if areas[i] > 0 else rings[i][::-1] for i in order]
-    footprint = abs(areas[order[0]]) - sum(abs(areas[i]) for i in order[1:])
-    if footprint <= 1e-3 * abs(areas[order[0]]):
-        raise ReconstructionFailed("not sheet-like: the part has no footprint over the "
-                                   "sheet's plane (its outline loops cancel).")
-    return rings, projected / footprint
 
 
 def thick_sheet(centers: np.ndarray, radii: np.ndarray, frame: Frame,
@@ -145,7 +113,15 @@ def thick_sheet(centers: np.ndarray, radii: np.ndarray, frame: Frame,
     bottom = interpolated_surface(mid - r[..., None] * normal)
     slab = slab_between(top, bottom, sewing_mm=SLAB_SEWING_MM)
     depth = float(np.abs(w).max() + r.max()) * 2 + size
-    return _cut_to_outline(slab, frame, outline, depth)
+    trimmed = _cut_to_outline(slab, frame, outline, depth)
+    expected = (signed_area(outline[0]) - sum(abs(signed_area(h)) for h in outline[1:])) \
+        * 2.0 * float(np.mean(r))
+    got = shape_volume(trimmed)
+    if not MIN_TRIM_VOLUME_RATIO <= got / max(expected, 1e-9) <= 1.0 / MIN_TRIM_VOLUME_RATIO:
+        raise ReconstructionFailed(
+            f"the sheet trimmed to its outline holds {got:.0f} mm³ where its outline area x "
+            f"thickness is {expected:.0f} mm³ (the outline common failed).")
+    return trimmed
 
 
 def _lsq_spline(x: np.ndarray, y: np.ndarray, z: np.ndarray, lo: np.ndarray, hi: np.ndarray,
@@ -203,7 +179,7 @@ def _cut_to_outline(slab: Any, frame: Frame, outline: list[np.ndarray], depth: f
     return boolean("common", slab, prism, what="the sheet and its outline prism")
 
 
-def _simplify(ring: np.ndarray, tol: float) -> np.ndarray:
+def simplify_ring(ring: np.ndarray, tol: float) -> np.ndarray:
     """Douglas-Peucker on a closed ring (split at its two farthest-apart points)."""
     if len(ring) < 4:
         return ring
@@ -230,6 +206,6 @@ def _dp(pts: np.ndarray, tol: float) -> np.ndarray:
     return np.r_[_dp(pts[:k + 1], tol)[:-1], _dp(pts[k:], tol)]
 
 
-def _signed_area(ring: np.ndarray) -> float:
+def signed_area(ring: np.ndarray) -> float:
     x, y = ring[:, 0], ring[:, 1]
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))

@@ -84,7 +84,7 @@ def check_report(report, expected_volume: float, tol_pct: float = 1.0,
 _STRATEGY_STEPS = {
     "faceted": ("reconstruct: faceted build", "reconstruct: faceted unify",
                 "reconstruct: faceted judge merged coplanar faces", "reconstruct: faceted gates"),
-    "analytical": ("reconstruct: analytical check", "reconstruct: analytical build sheet",
+    "analytical": ("reconstruct: analytical check", "reconstruct: analytical build sheet plate_0",
                    "reconstruct: analytical judge"),
 }
 

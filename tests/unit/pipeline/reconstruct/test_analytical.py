@@ -57,7 +57,7 @@ def test_cube_is_refused_fast_with_a_reason():
     mesh = _subdivided_box(20.0, 4)
     inputs = _inputs(mesh)
     t0 = time.perf_counter()
-    with pytest.raises(ReconstructionFailed, match="not sheet-like"):
+    with pytest.raises(ReconstructionFailed, match="volume estimate"):
         analytical(inputs, Judge(mesh, 1), lambda s, f: None)
     assert time.perf_counter() - t0 < 1.0
 
