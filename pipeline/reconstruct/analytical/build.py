@@ -64,6 +64,9 @@ MAX_FOLD_RATIO = 1.15
 #: Plates estimated to hold less than this fraction of the input are not built (the
 #: disc a rod's flat end grows: its slab was 93 mm³, and OCC's common lost it).
 MIN_PLATE_VOLUME_FRACTION = 0.01
+#: Medial points within this many radii of a detected hole's wall are left out of the
+#: plate's fit (see :func:`_away_from_holes`).
+HOLE_CLEARANCE_RADII = 1.5
 #: A fuse's volume must lie within this relative slack of [larger part, sum of parts].
 FUSE_VOLUME_SLACK = 0.01
 
@@ -83,8 +86,10 @@ def analytical(inputs: ReconstructInputs, judge: Judge,
         progress(f"build sheet {plate.id}", 0.1 + 0.3 * k / max(len(plan.plates), 1))
         budget.check(f"the members before {plate.id}")
         outline = [footprint.loops[0], *_not_ideal_holes(footprint.loops[1:], plate, inputs)]
-        parts.append((plate.id, _refused_with(details, plate.id, thick_sheet, plate.centers,
-                                              plate.radii, plate.frame, outline)))
+        keep = _away_from_holes(plate, inputs)
+        parts.append((plate.id, _refused_with(details, plate.id, thick_sheet,
+                                              plate.centers[keep], plate.radii[keep],
+                                              plate.frame, outline)))
     progress("build struts", 0.4)
     for member, strut in plan.struts:
         budget.check(f"the members before {member.id}")
@@ -224,12 +229,31 @@ def _fused(parts: list[tuple[str, Any]], details: dict[str, Any], budget: CpuBud
     return shape
 
 
+def _holes_across(plate: Plate, inputs: ReconstructInputs) -> list[Cylinder]:
+    """The detected holes through ``plate`` (axis within 25° of its normal)."""
+    return [p for p in inputs.ideal.primitives if isinstance(p, Cylinder)
+            and p.is_hole and abs(p.axis_dir @ plate.frame.n) > 0.9]
+
+
+def _away_from_holes(plate: Plate, inputs: ReconstructInputs) -> np.ndarray:
+    """(k,) bool: the plate's medial points farther than ``HOLE_CLEARANCE_RADII`` radii
+    from every detected hole's wall. The balls around a hole shrink into its wall, so the
+    fitted faces dipped there and the judge's hole plug stuck out of them; the fit fills
+    the hole's ring from the points around it instead (the ideal hole is cut after)."""
+    keep = np.ones(len(plate.centers), bool)
+    uv = plate.frame.uvw(plate.centers)[:, :2]
+    clearance = HOLE_CLEARANCE_RADII * float(np.median(plate.radii))
+    for hole in _holes_across(plate, inputs):
+        axis = plate.frame.uvw(hole.axis_point[None])[0, :2]
+        keep &= np.linalg.norm(uv - axis, axis=1) > hole.radius_mm + clearance
+    return keep if keep.sum() >= 16 else np.ones(len(plate.centers), bool)
+
+
 def _not_ideal_holes(rings: list[Any], plate: Plate, inputs: ReconstructInputs) -> list[Any]:
     """Inner outline loops that are not detected holes: those the ideal geometry cuts as
     exact cylinders are left filled (a polygonal prism wall there only made slivers)."""
     frame = plate.frame
-    holes = [p for p in inputs.ideal.primitives if isinstance(p, Cylinder)
-             and p.is_hole and abs(p.axis_dir @ frame.n) > 0.9]
+    holes = _holes_across(plate, inputs)
     if not holes:
         return rings
     axes = frame.uvw(np.array([h.axis_point for h in holes]))[:, :2]
