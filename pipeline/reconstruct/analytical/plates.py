@@ -248,7 +248,8 @@ def _cells_of_boxes(lo: np.ndarray, hi: np.ndarray,
 
 def _mark_triangles(covered: np.ndarray, tri: np.ndarray) -> None:
     """Set the cells whose centres lie in the triangles (m, 3, 2) (cell coordinates, cell
-    centres at integers), and each triangle's corner cells (slivers cover no centre)."""
+    centres at integers). Slivers that cover no centre leave gaps the caller's closing
+    fills; marking their corners too grew the outline by half a cell (+0.6 % volume)."""
     owner, i, j = _cells_of_boxes(tri.min(axis=1), tri.max(axis=1), covered.shape)
     p = np.column_stack([i, j]).astype(np.float64)
     t = tri[owner]
@@ -258,9 +259,6 @@ def _mark_triangles(covered: np.ndarray, tri: np.ndarray) -> None:
     inside = ((side[0] >= -eps) & (side[1] >= -eps) & (side[2] >= -eps)) | \
         ((side[0] <= eps) & (side[1] <= eps) & (side[2] <= eps))
     covered[i[inside], j[inside]] = True
-    corner = np.clip(np.round(tri.reshape(-1, 2)).astype(np.int64), 0,
-                     np.array(covered.shape) - 1)
-    covered[corner[:, 0], corner[:, 1]] = True
 
 
 def _mark_discs(covered: np.ndarray, centers: np.ndarray, radii: np.ndarray) -> None:
