@@ -57,6 +57,9 @@ MAX_STRUT_POINT_FRACTION = 0.05
 MIN_STRUT_ONLY_FRACTION = 0.3
 #: Struts shorter than this many mean radii are not swept (a knot, not a member).
 MIN_STRUT_LENGTH_RADII = 3.0
+#: ... or whose path is longer than this many times its extent (curve points spread over a
+#: thin perforated shell: the curved shell panel's "strut" ran 37,640 mm over 64 mm).
+MAX_STRUT_PATH_RATIO = 3.0
 #: ... or carrying less than this fraction of the medial points (a stray few).
 MIN_STRUT_POINT_SHARE = 0.02
 #: A plate whose faces on one side project to more than this × its footprint folds.
@@ -190,6 +193,12 @@ def _plate_plan(plate: Plate, inputs: ReconstructInputs,
 def _strut_plan(k: int, strut: Any, n_points: int) -> Member:
     """The member of strut ``k``, skipped when it is a knot or a stray few points."""
     member = strut_member(k, strut)
+    extent = float(np.ptp((strut.centers - strut.centers.mean(axis=0))
+                          @ np.linalg.svd(strut.centers - strut.centers.mean(axis=0),
+                                          full_matrices=False)[2][0]))
+    if strut.length_mm > MAX_STRUT_PATH_RATIO * max(extent, 1e-9):
+        return member.skipped(f"not a curve: its ordered points zigzag {strut.length_mm:.0f} mm "
+                              f"over a {extent:.0f} mm extent (a 2-D set of curve points)")
     if strut.length_mm < MIN_STRUT_LENGTH_RADII * strut.radii.mean():
         return member.skipped(f"shorter than {MIN_STRUT_LENGTH_RADII:g} mean radii")
     if len(strut.points) < MIN_STRUT_POINT_SHARE * n_points:
