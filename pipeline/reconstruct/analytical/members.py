@@ -108,5 +108,4 @@ class CpuBudget:
         spent = self.spent_s
         if spent > self.limit_s:
             raise StrategyRefused(f"time budget: {spent:.1f} s CPU spent by {step} "
-                                  f"(budget {self.limit_s:.0f} s)",
-                                  {**self.details, "cpu_seconds": round(spent, 2)})
+                                  f"(budget {self.limit_s:.0f} s)", self.details)
