@@ -95,5 +95,7 @@ POLYGONAL_CPU_S: float = 120.0
 #: A further attempt is not started with less than this left of ``POLYGONAL_CPU_S``.
 MIN_ATTEMPT_CPU_S: float = 15.0
 #: QuadriFlow's CPU time per quad asked for, to refuse a try that cannot finish in the
-#: attempt's budget (measured: 36000 quads 65 s, 3200 quads 5.3 s on corpus shells).
-QUADRIFLOW_CPU_S_PER_QUAD: float = 1.8e-3
+#: attempt's budget (measured per try: curved shell panel 13,700 quads 36.6 s = 2.7 ms,
+#: cantilever 35,000 quads 80 s, shelf bracket 36,000 quads 65 s, a voxel frame 2,100
+#: quads 3.0 s; the largest per quad is taken).
+QUADRIFLOW_CPU_S_PER_QUAD: float = 2.7e-3
