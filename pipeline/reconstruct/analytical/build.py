@@ -70,6 +70,8 @@ MIN_PLATE_VOLUME_FRACTION = 0.01
 #: Medial points within this many radii of a detected hole's wall are left out of the
 #: plate's fit (see :func:`_away_from_holes`).
 HOLE_CLEARANCE_RADII = 1.5
+#: Samples per hole rim of a thickness variant's fit (see :func:`_pinned_hole_rims`).
+RIM_SAMPLES = 24
 #: A fuse's volume must lie within this relative slack of [larger part, sum of parts].
 FUSE_VOLUME_SLACK = 0.01
 
@@ -90,8 +92,8 @@ def analytical(inputs: ReconstructInputs, judge: Judge,
         budget.check(f"the members before {plate.id}")
         outline = [footprint.loops[0], *_not_ideal_holes(footprint.loops[1:], plate, inputs)]
         keep = _away_from_holes(plate, inputs)
-        parts.append((plate.id, _refused_with(details, plate.id, thick_sheet,
-                                              plate.centers[keep], plate.radii[keep],
+        centers, radii = _pinned_hole_rims(plate, keep, inputs)
+        parts.append((plate.id, _refused_with(details, plate.id, thick_sheet, centers, radii,
                                               plate.frame, outline)))
     progress("build struts", 0.4)
     for member, strut in plan.struts:
@@ -256,6 +258,35 @@ def _away_from_holes(plate: Plate, inputs: ReconstructInputs) -> np.ndarray:
         axis = plate.frame.uvw(hole.axis_point[None])[0, :2]
         keep &= np.linalg.norm(uv - axis, axis=1) > hole.radius_mm + clearance
     return keep if keep.sum() >= 16 else np.ones(len(plate.centers), bool)
+
+
+def _pinned_hole_rims(plate: Plate, keep: np.ndarray,
+                      inputs: ReconstructInputs) -> tuple[np.ndarray, np.ndarray]:
+    """The plate's fit samples: its points away from the holes and, in a thickness variant
+    (s != 1), a ring of samples at each hole's rim with the parent's radius (r / s): the
+    scaled shape keeps the holes' walls (:func:`pipeline.reconstruct.thicken.thicken` pins
+    them), so the plate there blends back to the parent's thickness (the rib plate's 1.25
+    variant was 0.7 mm thinner within 6 mm of each hole axis; a uniform 1.25 r made it
+    3.03 % too large for the volume gate)."""
+    centers, radii = plate.centers[keep], plate.radii[keep]
+    scale = inputs.params.thickness_scale
+    holes = _holes_across(plate, inputs)
+    if scale == 1.0 or not holes or not keep.any():
+        return centers, radii
+    from scipy.spatial import cKDTree
+
+    frame = plate.frame
+    uvw = frame.uvw(centers)
+    tree = cKDTree(uvw[:, :2])
+    angles = np.linspace(0.0, 2 * np.pi, RIM_SAMPLES, endpoint=False)
+    ring_c, ring_r = [centers], [radii]
+    for hole in holes:
+        axis = frame.uvw(hole.axis_point[None])[0, :2]
+        rim = axis + hole.radius_mm * np.column_stack([np.cos(angles), np.sin(angles)])
+        _, nearest = tree.query(rim)
+        ring_c.append(frame.xyz(rim[:, 0], rim[:, 1], uvw[nearest, 2]))
+        ring_r.append(radii[nearest] / scale)
+    return np.concatenate(ring_c), np.concatenate(ring_r)
 
 
 def _not_ideal_holes(rings: list[Any], plate: Plate, inputs: ReconstructInputs) -> list[Any]:

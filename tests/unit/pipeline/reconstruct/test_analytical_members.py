@@ -1,8 +1,8 @@
 """The analytical strategy in full (issue 14): plates and ribs as thickened sheets.
 
 Known answers on voxelised parts (0.5 mm voxels, marching cubes, no smoothing;
-``member_shapes``): a plate with a rib and four holes, a T-section, and a strut frame the
-strategy refuses from its volume estimate.
+``member_shapes``): a plate with a rib and four holes, a T-section, the plate's 1.25
+thickness variant, and a strut frame the strategy refuses from its volume estimate.
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ from pipeline.reconstruct.analytical.build import analytical
 from pipeline.reconstruct.contract import ReconstructInputs, StrategyRefused
 from pipeline.reconstruct.gates import Judge
 from pipeline.reconstruct.stage import reconstruct
+from pipeline.run import JobInputs, run_variant
 
 
 def _analysis(mesh, name: str) -> Analysis:  # noqa: ANN001
@@ -57,6 +58,11 @@ def _holes(step: bytes) -> list[tuple[np.ndarray, float]]:
         if f.kind == "cylinder" and abs(f.axis_dir[2]) > 0.99:
             out.append((f.axis_point, f.radius_mm))
     return out
+
+
+def _hole_set(step: bytes) -> set[tuple[float, float, float]]:
+    """The holes of a STEP as (x, y, r) rounded to 0.01 mm."""
+    return {(round(float(p[0]), 2), round(float(p[1]), 2), round(r, 2)) for p, r in _holes(step)}
 
 
 def _surface_hole_radius(mesh, centre) -> float:  # noqa: ANN001
@@ -87,14 +93,35 @@ def _check_won(recon, analysis: Analysis, holes) -> None:  # noqa: ANN001
     assert all(m["reason"] for m in members if not m["built"])
 
 
-def test_rib_plate_is_won_by_analytical_with_exact_holes():
-    analysis = _analysis(rib_plate(), "rib_plate")
-    _check_won(reconstruct(_inputs(analysis)), analysis, RIB_PLATE_HOLES)
+@pytest.fixture(scope="module")
+def rib_analysis() -> Analysis:
+    return _analysis(rib_plate(), "rib_plate")
+
+
+@pytest.fixture(scope="module")
+def rib_recon(rib_analysis):  # noqa: ANN001, ANN201
+    return reconstruct(_inputs(rib_analysis))
+
+
+def test_rib_plate_is_won_by_analytical_with_exact_holes(rib_analysis, rib_recon):  # noqa: ANN001
+    _check_won(rib_recon, rib_analysis, RIB_PLATE_HOLES)
 
 
 def test_t_section_is_won_by_analytical():
     analysis = _analysis(t_section(), "t_section")
     _check_won(reconstruct(_inputs(analysis)), analysis, T_SECTION_HOLES)
+
+
+def test_rib_plate_thickness_variant_keeps_its_holes(rib_analysis, rib_recon):  # noqa: ANN001
+    out = run_variant(rib_analysis, JobInputs(model=b"", model_filename="rib_plate.stl"),
+                      ReconstructParams(strategy=Strategy.ANALYTICAL, thickness_scale=1.25))
+    report = out.report
+    assert report["strategy"] == "analytical" and report["valid_solid"]
+    assert all(g["passed"] for g in report["gates"])
+    change = report["thickness_scale"]["volume_change_vs_input_pct"]
+    assert 15.0 <= change <= 30.0
+    # the parent's exact holes (axes, radii) are all in the variant
+    assert _hole_set(rib_recon.step) <= _hole_set(out.artifacts["model.step"])
 
 
 def test_strut_frame_is_refused_by_its_volume_estimate():
