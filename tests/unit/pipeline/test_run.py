@@ -82,7 +82,7 @@ def check_report(report, expected_volume: float, tol_pct: float = 1.0,
 
 
 _STRATEGY_STEPS = {
-    "faceted": ("reconstruct: faceted build", "reconstruct: faceted unify",
+    "faceted": ("reconstruct: faceted weld", "reconstruct: faceted build",
                 "reconstruct: faceted judge merged coplanar faces", "reconstruct: faceted gates"),
     "analytical": ("reconstruct: analytical check", "reconstruct: analytical build sheet plate_0",
                    "reconstruct: analytical judge"),
@@ -131,7 +131,7 @@ def test_progress_exception_propagates_unchanged(box_stl):
         pass
 
     sentinel = Cancelled("stop")
-    for where in ("ingest", "reconstruct: faceted unify", "export: gmsh 3D"):
+    for where in ("ingest", "reconstruct: faceted weld", "export: gmsh 3D"):
         def cb(stage, fraction, where=where):
             if stage == where:
                 raise sentinel
