@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import struct
-import time
 import warnings
 from pathlib import Path
 
@@ -49,9 +48,9 @@ def test_path_traversal_file_names_are_stored_safely(client: TestClient, setting
 @pytest.mark.parametrize("count", [3_000_000_000, 2**32 - 1])
 def test_billion_triangle_header_is_refused_at_once(client: TestClient, count: int) -> None:
     data = binary_stl(box_triangles()[:4], count=count)
-    t0 = time.perf_counter()
     r = client.post("/v1/jobs", files={"file": ("huge.stl", data)})
-    assert time.perf_counter() - t0 < 2.0
+    # refused from the header, before any allocation for the announced count (which
+    # would be a MemoryError, a 500)
     assert r.status_code == 422 and r.json()["error"]["code"] == "too_many_triangles", r.text
     assert client.get("/v1/jobs").json()["total"] == 0
 

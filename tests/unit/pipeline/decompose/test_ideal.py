@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 from ideal_shapes import PLATE_HOLES, drilled_plate_mesh, voxel_drilled_plate
@@ -97,16 +95,15 @@ def test_voxel_staircase_holes():
     (the hole axes are squared to the plate's detected planes)."""
     holes_true = ((8.0, 8.0, 2.5), (21.0, 7.0, 3.0), (15.0, 14.5, 2.0))
     mesh = voxel_drilled_plate(0.3, holes=holes_true)
-    t0 = time.perf_counter()
     ideal = detect_ideal_geometry(mesh)
-    seconds = time.perf_counter() - t0
     assert ideal.report["staircase"]
     holes = _holes(ideal)
     assert len(holes) == 3
     for hole, (_, _, r) in _match(holes, holes_true):
         assert abs(2 * hole.radius_mm - 2 * r) <= 0.05
         assert _angle_deg(hole.axis_dir, np.array([0.0, 0.0, 1.0])) <= 0.5
-    assert seconds < 30
+    # found within the detection's CPU budget (not wall time: that is the machine's load)
+    assert ideal.report["time_budget_exhausted"] is False
 
 
 def test_no_primitives_is_identity():

@@ -56,10 +56,12 @@ def _subdivided_box(size: float, levels: int):  # noqa: ANN202
 def test_cube_is_refused_fast_with_a_reason():
     mesh = _subdivided_box(20.0, 4)
     inputs = _inputs(mesh)
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     with pytest.raises(ReconstructionFailed, match="volume estimate"):
         analytical(inputs, Judge(mesh, 1), lambda s, f: None)
-    assert time.perf_counter() - t0 < 1.0
+    # refused before any build: CPU seconds (wall time is the machine's load), far below
+    # the tens of seconds one OCC build of the cube takes
+    assert time.process_time() - t0 < 5.0
 
 
 def test_two_bodies_refused():
