@@ -13,9 +13,6 @@ from member_shapes import (
     HOLE_RADIUS,
     RIB_PLATE_HOLES,
     T_SECTION_HOLES,
-    rib_plate,
-    strut_frame,
-    t_section,
 )
 from pipeline_shapes import to_binary_stl
 
@@ -34,7 +31,33 @@ from pipeline.reconstruct.stage import reconstruct
 from pipeline.run import JobInputs, run_variant
 
 
-def _analysis(mesh, name: str) -> Analysis:  # noqa: ANN001
+def _analysis(shape: str) -> Analysis:
+    """The analysis of ``member_shapes.<shape>()``, made in a fresh interpreter: prepare's
+    self-intersection check (pymeshlab) answered differently after another pipeline run
+    in the same process (the rib plate's 3,000-face decimation: clean here, '2
+    self-intersecting faces' after test_analytical's plate job, so 4,500 faces kept and
+    a hole plug's fuse failed). Recorded as a finding; the known answers must not hang
+    on what ran before them."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from pipeline.analysis import analysis_from_bytes
+
+    here = Path(__file__).resolve()
+    child = (f"import sys; sys.path[:0] = [{str(here.parents[1])!r}, {str(here.parents[4])!r}]; "
+             "import importlib.util as u; "
+             f"spec = u.spec_from_file_location('members_test', {str(here)!r}); "
+             "m = u.module_from_spec(spec); spec.loader.exec_module(m); "
+             "import member_shapes; from pipeline.analysis import analysis_to_bytes; "
+             "sys.stdout.buffer.write(analysis_to_bytes("
+             f"m._analysis_here(getattr(member_shapes, {shape!r})(), {shape!r})))")
+    done = subprocess.run([sys.executable, "-c", child], capture_output=True, check=False)
+    assert done.returncode == 0, done.stderr.decode()[-3000:]
+    return analysis_from_bytes(done.stdout)
+
+
+def _analysis_here(mesh, name: str) -> Analysis:  # noqa: ANN001
     params = ReconstructParams()
     ingested = ingest(to_binary_stl(mesh.triangles), f"{name}.stl", params)
     prepared = prepare(ingested.mesh, params.target_faces)
@@ -95,7 +118,7 @@ def _check_won(recon, analysis: Analysis, holes) -> None:  # noqa: ANN001
 
 @pytest.fixture(scope="module")
 def rib_analysis() -> Analysis:
-    return _analysis(rib_plate(), "rib_plate")
+    return _analysis("rib_plate")
 
 
 @pytest.fixture(scope="module")
@@ -108,7 +131,7 @@ def test_rib_plate_is_won_by_analytical_with_exact_holes(rib_analysis, rib_recon
 
 
 def test_t_section_is_won_by_analytical():
-    analysis = _analysis(t_section(), "t_section")
+    analysis = _analysis("t_section")
     _check_won(reconstruct(_inputs(analysis)), analysis, T_SECTION_HOLES)
 
 
@@ -125,7 +148,7 @@ def test_rib_plate_thickness_variant_keeps_its_holes(rib_analysis, rib_recon):  
 
 
 def test_strut_frame_is_refused_by_its_volume_estimate():
-    analysis = _analysis(strut_frame(), "strut_frame")
+    analysis = _analysis("strut_frame")
     inputs = _inputs(analysis, Strategy.ANALYTICAL)
     judge = Judge(inputs.reference, 1, ideal=inputs.ideal)
     steps: list[str] = []
