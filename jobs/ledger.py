@@ -337,8 +337,7 @@ class Ledger:
         text = (_no_nul(text) or "")[:WARNING_MAX_CHARS]
         with self._session() as session:
             job = session.get(Job, job_id, with_for_update=True)
-            if job is None or job.status != JobStatus.RUNNING.value \
-                    or (attempt is not None and job.attempts != attempt):
+            if not _held(job, attempt):
                 return
             warnings = list(job.warnings or ())
             if text and text not in warnings and len(warnings) < WARNINGS_MAX:
@@ -472,9 +471,7 @@ class Ledger:
             try:
                 with self._session() as session:
                     if attempt is not None:
-                        job = session.get(Job, job_id, with_for_update=True)
-                        if job is None or job.attempts != attempt \
-                                or job.status != JobStatus.RUNNING.value:
+                        if not _held(session.get(Job, job_id, with_for_update=True), attempt):
                             return False
                     row = session.scalar(
                         select(Artifact).where(Artifact.job_id == job_id, Artifact.name == name)
@@ -525,6 +522,13 @@ _STAGES_OF = (select(_STAGE_EVENTS).where(_STAGE_EVENTS.c.job_id == bindparam("i
               .order_by(_STAGE_EVENTS.c.id))
 _DELIVERIES_OF = (select(_DELIVERIES).where(_DELIVERIES.c.job_id == bindparam("id"))
                   .order_by(_DELIVERIES.c.id))
+
+
+def _held(job: Job | None, attempt: int | None) -> bool:
+    """Whether ``job`` (a locked row, or None: gone) is running and, with ``attempt``,
+    held by that attempt (the fencing token)."""
+    return job is not None and job.status == JobStatus.RUNNING.value \
+        and (attempt is None or job.attempts == attempt)
 
 
 def _close_open_stages(session: Session, job_id: str, now: datetime) -> None:
