@@ -159,11 +159,18 @@ def check_closed_mesh(mesh: Mesh) -> str | None:
 
 
 def self_intersecting_faces(mesh: Mesh) -> int:
-    """How many faces of ``mesh`` intersect another (pymeshlab; faces sharing a vertex
-    or an edge do not count)."""
-    ms = to_meshset(mesh)
-    ms.compute_selection_by_self_intersections_per_face()
-    return int(ms.current_mesh().selected_face_number())
+    """How many faces of ``mesh`` pass through another face (:mod:`pipeline.core.crossings`;
+    faces sharing a vertex, touching or coplanar contact do not count).
+
+    Not pymeshlab's ``compute_selection_by_self_intersections_per_face``: that answered
+    differently for the same mesh depending on what the process had run before (two
+    coplanar, disjoint triangles of a flat plate top flagged after one pipeline run, not
+    in a fresh interpreter), so a worker's earlier jobs changed a later job's result.
+    """
+    from pipeline.core.crossings import crossing_pairs  # numba: load on use
+
+    found = crossing_pairs(mesh)
+    return int(np.union1d(found.tri_a, found.tri_b).size)
 
 
 def orient_outward(mesh: Mesh) -> Mesh:

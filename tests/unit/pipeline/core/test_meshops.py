@@ -1,12 +1,14 @@
-"""The one weld (pipeline/core/meshops.py) and the one boundary-loop walk
-(pipeline/core/topology.py): known answers on a square and a tetrahedron."""
+"""The one weld (pipeline/core/meshops.py), the one boundary-loop walk
+(pipeline/core/topology.py) and the self-intersection count: known answers on a square,
+a tetrahedron and triangles placed through it."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from pipeline.core.meshops import merge_vertices, weld
+from pipeline.core.mesh import Mesh
+from pipeline.core.meshops import merge_vertices, self_intersecting_faces, weld
 from pipeline.core.topology import boundary_loops
 
 #: the unit square in z = 0 as two triangles sharing the edge (1, 0, 0)-(0, 1, 0)
@@ -91,3 +93,23 @@ def test_boundary_loops_of_a_square_is_one_loop_of_four():
 def test_boundary_loops_of_a_closed_tetrahedron_is_none():
     assert boundary_loops(TETRA_F) == ([], [])
     assert boundary_loops(np.zeros((0, 3), dtype=np.int64)) == ([], [])
+
+
+def test_self_intersecting_faces_counts_the_faces_a_sliver_pierces():
+    # a small upright triangle through the bottom face (z = 0) of the tetrahedron, inside
+    # it otherwise: it and that face cross, nothing else
+    sliver = np.array([[0.2, 0.2, -0.1], [0.3, 0.2, 0.1], [0.2, 0.3, 0.1]])
+    mesh = Mesh(np.vstack([TETRA_V, sliver]), np.vstack([TETRA_F, [[4, 5, 6]]]))
+    assert self_intersecting_faces(Mesh(TETRA_V, TETRA_F)) == 0
+    assert self_intersecting_faces(mesh) == 2
+
+
+def test_self_intersecting_faces_ignores_coplanar_neighbours_that_do_not_overlap():
+    # two disjoint triangles of a flat plate top, as prepare met them on a decimated rib
+    # plate (pymeshlab's check flagged them after another pipeline run in the process)
+    top = np.array([[51.7613, 14.9806, 6.0], [47.8969, 19.2355, 6.0], [46.9957, 16.9212, 6.0],
+                    [54.2227, 20.1396, 6.0], [50.705, 18.6972, 6.0], [55.4761, 16.2871, 6.0]])
+    assert self_intersecting_faces(Mesh(top, np.array([[0, 1, 2], [3, 4, 5]]))) == 0
+    # an upright triangle through the first one's middle does cross it
+    upright = np.vstack([top[:3], [[48.5, 17.0, 5.0], [49.5, 17.0, 5.0], [49.0, 17.0, 7.0]]])
+    assert self_intersecting_faces(Mesh(upright, np.array([[0, 1, 2], [3, 4, 5]]))) == 2

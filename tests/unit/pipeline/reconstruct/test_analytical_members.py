@@ -32,29 +32,13 @@ from pipeline.run import JobInputs, run_variant
 
 
 def _analysis(shape: str) -> Analysis:
-    """The analysis of ``member_shapes.<shape>()``, made in a fresh interpreter: prepare's
-    self-intersection check (pymeshlab) answered differently after another pipeline run
-    in the same process (the rib plate's 3,000-face decimation: clean here, '2
-    self-intersecting faces' after test_analytical's plate job, so 4,500 faces kept and
-    a hole plug's fuse failed). Recorded as a finding; the known answers must not hang
-    on what ran before them."""
-    import subprocess
-    import sys
-    from pathlib import Path
+    """The analysis of ``member_shapes.<shape>()``, made in this process. It ran in a
+    fresh interpreter while prepare's self-intersection check (then pymeshlab's) answered
+    differently after test_analytical's plate job in the same process; run after that
+    file, these tests now also check that the answer does not hang on what ran before."""
+    import member_shapes
 
-    from pipeline.analysis import analysis_from_bytes
-
-    here = Path(__file__).resolve()
-    child = (f"import sys; sys.path[:0] = [{str(here.parents[1])!r}, {str(here.parents[4])!r}]; "
-             "import importlib.util as u; "
-             f"spec = u.spec_from_file_location('members_test', {str(here)!r}); "
-             "m = u.module_from_spec(spec); spec.loader.exec_module(m); "
-             "import member_shapes; from pipeline.analysis import analysis_to_bytes; "
-             "sys.stdout.buffer.write(analysis_to_bytes("
-             f"m._analysis_here(getattr(member_shapes, {shape!r})(), {shape!r})))")
-    done = subprocess.run([sys.executable, "-c", child], capture_output=True, check=False)
-    assert done.returncode == 0, done.stderr.decode()[-3000:]
-    return analysis_from_bytes(done.stdout)
+    return _analysis_here(getattr(member_shapes, shape)(), shape)
 
 
 def _analysis_here(mesh, name: str) -> Analysis:  # noqa: ANN001
