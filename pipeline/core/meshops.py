@@ -13,6 +13,7 @@ import numpy as np
 
 from pipeline.core.mesh import Mesh, signed_volume
 from pipeline.core.meshkernels import compact_faces, frozen, gather_rows, weld_cells, weld_work
+from pipeline.core.meshlab import run_filter
 from pipeline.core.topology import edge_stats, split_bodies
 from pipeline.tolerances import MAX_HOLE_EDGES, WELD_TOLERANCE_MM
 
@@ -120,9 +121,9 @@ def repair(mesh: Mesh) -> Mesh:
     ms.meshing_remove_duplicate_vertices()
     ms.meshing_remove_duplicate_faces()
     ms.meshing_remove_null_faces()
-    ms.meshing_repair_non_manifold_edges(method="Remove Faces")
+    run_filter(ms, "meshing_repair_non_manifold_edges", method="Remove Faces")
     ms.meshing_repair_non_manifold_vertices()
-    ms.meshing_close_holes(maxholesize=MAX_HOLE_EDGES, selfintersection=False)
+    run_filter(ms, "meshing_close_holes", maxholesize=MAX_HOLE_EDGES, selfintersection=False)
     ms.meshing_re_orient_faces_coherently()
     ms.meshing_remove_unreferenced_vertices()
     return from_meshset(ms)
@@ -131,7 +132,8 @@ def repair(mesh: Mesh) -> Mesh:
 def decimate(mesh: Mesh, target_faces: int) -> Mesh:
     """Quadric edge collapse to ``target_faces``, topology and normals preserved."""
     ms = to_meshset(mesh)
-    ms.meshing_decimation_quadric_edge_collapse(
+    run_filter(
+        ms, "meshing_decimation_quadric_edge_collapse",
         targetfacenum=int(target_faces),
         qualitythr=0.3,
         preserveboundary=True,

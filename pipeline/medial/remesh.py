@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.core.mesh import Mesh
+from pipeline.core.meshlab import run_filter
 from pipeline.core.meshops import from_meshset, surface_deviation, to_meshset
 from pipeline.errors import InvalidInput
 from pipeline.medial.collapse import collapse_short_edges
@@ -118,7 +119,8 @@ def remesh_for_mat(mesh: Mesh, *, max_vertices: int = MAT_MAX_VERTICES,
         clock = _lap(seconds, "remesh", clock)
     volume_in = abs(mesh.volume_mm3)
     remeshed_volume = abs(from_meshset(ms).volume_mm3)
-    ms.apply_coord_taubin_smoothing(lambda_=0.5, mu=-0.53, stepsmoothnum=int(steps))
+    run_filter(ms, "apply_coord_taubin_smoothing", lambda_=0.5, mu=-0.53,
+               stepsmoothnum=int(steps))
     smoothed = from_meshset(ms)
     smoothed_volume = abs(smoothed.volume_mm3)
     smoothed, offset_mm = restore_volume(smoothed, volume_in)
@@ -241,15 +243,16 @@ def _subdivided_remesh(mesh: Mesh, target: float):  # noqa: ANN202 - pymeshlab
 
     longest = float(mesh.edge_lengths.max())
     ms = to_meshset(mesh)
-    ms.meshing_surface_subdivision_midpoint(
+    run_filter(
+        ms, "meshing_surface_subdivision_midpoint",
         iterations=min(10, math.ceil(math.log2(longest / target)) + 1),
         threshold=pymeshlab.PureValue(2.0 * target))
     expected = mesh.area_mm2 / (0.433 * target**2)
     if ms.current_mesh().face_number() > MAT_SUBDIVISION_MAX_FACE_RATIO * expected:
         return None
-    ms.meshing_isotropic_explicit_remeshing(iterations=MAT_REMESH_ITERATIONS,
-                                            targetlen=pymeshlab.PureValue(target),
-                                            featuredeg=MAT_SHARP_EDGE_DEG, checksurfdist=True)
+    run_filter(ms, "meshing_isotropic_explicit_remeshing", iterations=MAT_REMESH_ITERATIONS,
+               targetlen=pymeshlab.PureValue(target), featuredeg=MAT_SHARP_EDGE_DEG,
+               checksurfdist=True)
     return ms
 
 
@@ -267,30 +270,14 @@ def _remesh(reference: Mesh, stages: list[tuple[float, int]]):  # noqa: ANN202 -
         ms.add_mesh(ms.current_mesh())  # mesh 0 stays the reference, mesh 1 is remeshed
     for target, iterations in stages:
         ms.set_current_mesh(ms.mesh_number() - 1)
-        ms.meshing_isotropic_explicit_remeshing(iterations=iterations,
-                                                targetlen=pymeshlab.PureValue(target),
-                                                featuredeg=MAT_SHARP_EDGE_DEG,
-                                                checksurfdist=False)
+        run_filter(ms, "meshing_isotropic_explicit_remeshing", iterations=iterations,
+                   targetlen=pymeshlab.PureValue(target), featuredeg=MAT_SHARP_EDGE_DEG,
+                   checksurfdist=False)
         if len(stages) > 1:
-            ms.transfer_attributes_per_vertex(sourcemesh=0, targetmesh=1, geomtransfer=True,
-                                              colortransfer=False,
-                                              upperbound=pymeshlab.PureValue(4.0 * target))
-    _restore_surface_check()
+            run_filter(ms, "transfer_attributes_per_vertex", sourcemesh=0, targetmesh=1,
+                       geomtransfer=True, colortransfer=False,
+                       upperbound=pymeshlab.PureValue(4.0 * target))
     return ms
-
-
-def _restore_surface_check() -> None:
-    """pymeshlab keeps the value a call passed for a filter parameter as that filter's
-    default for the rest of the process (pymeshlab 2025.7); other rooms call the
-    remesher without ``checksurfdist`` (export/fea/resurface.py), so its default (True) is
-    passed once more, on a tetrahedron."""
-    import pymeshlab
-
-    tetra = pymeshlab.MeshSet()
-    tetra.add_mesh(pymeshlab.Mesh(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]]),
-                                  np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
-                                           dtype=np.int32)))
-    tetra.meshing_isotropic_explicit_remeshing(iterations=1, checksurfdist=True)
 
 
 def _lap(seconds: dict[str, float], name: str, since: float) -> float:

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.core.mesh import Mesh
+from pipeline.core.meshlab import run_filter
 from pipeline.errors import ExportFailed
 from pipeline.export.fea.mesh import FeaMesh
 from pipeline.export.fea.surface import surface_tet_mesh
@@ -228,7 +229,8 @@ def proposal_surface(mesh: Mesh, element_size_mm: float) -> Mesh:
     if longest <= split_mm:
         return mesh
     ms = to_meshset(mesh)
-    ms.meshing_surface_subdivision_midpoint(
+    run_filter(
+        ms, "meshing_surface_subdivision_midpoint",
         iterations=min(10, math.ceil(math.log2(longest / split_mm)) + 1),
         threshold=pymeshlab.PureValue(split_mm))
     return from_meshset(ms)

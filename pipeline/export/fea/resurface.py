@@ -24,6 +24,7 @@ import numpy as np
 
 from pipeline.core.distance import point_triangle_distance_kernel
 from pipeline.core.mesh import Mesh
+from pipeline.core.meshlab import run_filter
 from pipeline.core.meshops import from_meshset, self_intersecting_faces, to_meshset
 from pipeline.core.voxel import fill_small_voids, zero_level_surface
 from pipeline.errors import ExportFailed
@@ -117,8 +118,8 @@ def _remeshed(mesh: Mesh, edge_mm: float) -> Mesh:
     import pymeshlab
 
     ms = to_meshset(mesh)
-    ms.meshing_isotropic_explicit_remeshing(iterations=6, targetlen=pymeshlab.PureValue(edge_mm),
-                                            featuredeg=RESURFACE_FEATURE_DEG)
+    run_filter(ms, "meshing_isotropic_explicit_remeshing", iterations=6,
+               targetlen=pymeshlab.PureValue(edge_mm), featuredeg=RESURFACE_FEATURE_DEG)
     return from_meshset(ms)
 
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.core.mesh import Mesh
+from pipeline.core.meshlab import run_filter
 from pipeline.core.unique import unique_int_rows, unique_ints
 from pipeline.errors import ReconstructionFailed
 
@@ -277,8 +278,11 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, n_faces: int) -> tuple[np.
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(np.asarray(vertices, np.float64),
                                np.asarray(faces, dtype=np.int32)))
-    ms.meshing_decimation_quadric_edge_collapse(targetfacenum=int(n_faces), preservetopology=True,
-                                                preservenormal=True, qualitythr=0.5)
+    # planarquadric: what this call got in a job whose prepare had decimated (pymeshlab
+    # kept prepare's value as the default; core/meshlab.py)
+    run_filter(ms, "meshing_decimation_quadric_edge_collapse", targetfacenum=int(n_faces),
+               preservetopology=True, preservenormal=True, qualitythr=0.5,
+               planarquadric=True)
     m = ms.current_mesh()
     return (np.asarray(m.vertex_matrix(), dtype=np.float64),
             np.asarray(m.face_matrix(), dtype=np.int64))

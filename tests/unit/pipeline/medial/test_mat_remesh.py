@@ -152,36 +152,22 @@ def test_remesh_stages_split_long_edges_on_the_coarse_levels():
         assert all(a == pytest.approx(2 * b) for a, b in zip(scaled[:-1], scaled[1:], strict=True))
 
 
-def test_remesh_leaves_no_pymeshlab_state_behind():
-    """pymeshlab keeps a parameter a call passed as the next call's default: neither the
-    MAT remesh nor another room's remesher call (export/fea/resurface.py passes no
-    checksurfdist) may depend on what ran before in the process."""
+def test_remesh_gives_the_same_mesh_whatever_ran_before():
+    """pymeshlab keeps a parameter a call passed as the next call's default
+    (tests/unit/pipeline/core/test_meshlab.py): the MAT remesh of a plate must come out
+    the same after another remesh and after a raw call with other parameters."""
     import pymeshlab
-    import trimesh
     from ideal_shapes import voxel_drilled_plate
 
-    from pipeline.core.meshops import from_meshset, to_meshset
-
-    ring = trimesh.creation.torus(major_radius=30.0, minor_radius=6.0)
-    torus = Mesh(np.asarray(ring.vertices), np.asarray(ring.faces))
-
-    def with_defaults() -> Mesh:
-        # a tight maxsurfdist makes the (default) surface-distance check visible
-        ms = to_meshset(torus)
-        ms.meshing_isotropic_explicit_remeshing(iterations=2,
-                                                targetlen=pymeshlab.PureValue(1.5),
-                                                featuredeg=MAT_SHARP_EDGE_DEG,
-                                                maxsurfdist=pymeshlab.PureValue(1e-3))
-        return from_meshset(ms)
+    from pipeline.core.meshops import to_meshset
 
     plate = voxel_drilled_plate(h=0.5)
-    other_before = with_defaults()
     first = remesh_for_mat(plate)
     assert len(first.report["stages"]) == 1
     remesh_for_mat(box_with_hole_mesh())
+    to_meshset(plate).meshing_isotropic_explicit_remeshing(
+        iterations=1, targetlen=pymeshlab.PureValue(3.0), featuredeg=10.0, checksurfdist=False,
+        maxsurfdist=pymeshlab.PureValue(1e-3), smoothflag=False)
     again = remesh_for_mat(plate)
     assert np.array_equal(first.mesh.vertices, again.mesh.vertices)
     assert np.array_equal(first.mesh.faces, again.mesh.faces)
-    other_after = with_defaults()
-    assert np.array_equal(other_before.vertices, other_after.vertices)
-    assert np.array_equal(other_before.faces, other_after.faces)
