@@ -205,3 +205,20 @@ def test_opencascade_is_called_from_the_kernels_room_only() -> None:
             offenders += [f"{name}:{node.lineno} {m}" for m in modules
                           if m.split(".")[0] == "OCP"]
     assert offenders == []
+
+
+def test_pymeshlab_filters_with_parameters_go_through_run_filter() -> None:
+    """pymeshlab keeps a passed parameter as the filter's default for the rest of the
+    process (core/meshlab.py): a filter that takes parameters is called through
+    ``run_filter``, which passes all of them, never directly."""
+    from pipeline.core.meshlab import FILTER_DEFAULTS
+
+    offenders = []
+    for name, path in MODULES.items():
+        if name == "pipeline.core.meshlab":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+                    and node.func.attr in FILTER_DEFAULTS):
+                offenders.append(f"{name}:{node.lineno} {node.func.attr}")
+    assert offenders == []
