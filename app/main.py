@@ -8,6 +8,7 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 
 from app.errors import install_error_handlers
+from app.fastpath import StatusFastPath
 from app.openapi import install_openapi
 from app.routers import artifacts, docs, events, health, jobs, metrics, web
 from app.staging import UploadStaging
@@ -50,6 +51,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   docs_url=None, redoc_url=None)  # app.routers.docs serves both offline
     install_error_handlers(app)
     install_openapi(app)
+    app.add_middleware(StatusFastPath)
     for module in (jobs, artifacts, events, health, metrics, web, docs):
         app.include_router(module.router)
     return app

@@ -337,7 +337,7 @@ class Ledger:
         text = (_no_nul(text) or "")[:WARNING_MAX_CHARS]
         with self._session() as session:
             job = session.get(Job, job_id, with_for_update=True)
-            if not _held(job, attempt):
+            if job is None or not _held(job, attempt):
                 return
             warnings = list(job.warnings or ())
             if text and text not in warnings and len(warnings) < WARNINGS_MAX:

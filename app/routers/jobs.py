@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
-import hashlib
 import logging
 from typing import Annotated
 
 from fastapi import APIRouter, Header, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 
-from app.auth import PrincipalDep, identify, presented_key
+from app.auth import PrincipalDep, presented_key
 from app.deps import CeleryDep, RuntimeDep, load_job
+from app.fastpath import job_body, not_modified, status_headers
 from app.schemas import JobList, JobOut, job_out
 from app.submission import (
     MESH_PARTS,
@@ -159,31 +159,15 @@ async def get_job(job_id: str, request: Request,
                   if_none_match: Annotated[str | None, Header()] = None) -> Response:
     """The job JSON with a strong ``ETag``; ``If-None-Match`` with the current one: 304.
 
-    The status poll: one thread-pool hop for the key check, the row and the JSON (each
-    hop costs about as much CPU as the rest together), the body serialised once.
+    The status poll: a GET is answered by :class:`app.fastpath.StatusFastPath` in front
+    of the router, with the same body and headers; this route documents it and answers
+    what the fast path leaves to the app.
     """
-    body = await run_in_threadpool(_job_body, request, presented_key(request), job_id)
-    etag = f'"{hashlib.sha256(body).hexdigest()[:32]}"'
-    headers = {"ETag": etag, "Cache-Control": "no-cache"}
-    if if_none_match and (if_none_match.strip() == "*" or etag in if_none_match):
+    body = await run_in_threadpool(job_body, request, presented_key(request), job_id)
+    headers = status_headers(body)
+    if not_modified(headers["ETag"], if_none_match):
         return Response(status_code=304, headers=headers)
     return Response(body, media_type="application/json", headers=headers)
-
-
-def _job_body(request: Request, key: str | None, job_id: str) -> bytes:
-    state = request.app.state
-    runtime = state.runtime
-    engine = runtime.ledger.engine
-    # one pool checkout for key, rate count and job; on PostgreSQL in autocommit, so that
-    # single statements need no BEGIN/COMMIT round trips (the count is one atomic upsert;
-    # on SQLite the switch itself costs more than it saves)
-    with engine.connect() as connection:
-        if engine.dialect.name == "postgresql":
-            connection = connection.execution_options(isolation_level="AUTOCOMMIT")
-        caller = identify(runtime.settings, state.keys, state.limiter, key,
-                          connection=connection)
-        job = load_job(runtime, job_id, caller.tenant, connection=connection)
-    return job_out(request, job).model_dump_json().encode()
 
 
 @router.delete("/{job_id}", response_model=JobOut, responses={204: {"description": "Deleted"}})
