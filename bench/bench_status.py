@@ -13,11 +13,18 @@ it counts without refusing). No worker runs: the jobs stay queued.
   a second for ``--seconds``, starting spread over the first second; latency of every
   answer, and every non-200 answer or exception counted as an error.
 
+* ``--callgrind``: instead, the API runs under ``valgrind --tool=callgrind
+  --instr-atstart=no``; instructions are counted over ``--callgrind-gets`` keep-alive
+  GETs (after 50 for warm-up) of ``/healthz`` and of the status, per GET: a figure the
+  machine's load does not change (callgrind counts instructions, not seconds).
+
 Usage::
 
-    python bench/bench_status.py [--modes embedded distributed] [--out docs/benchmarks.md]
+    python bench/bench_status.py [--modes embedded distributed] [--callgrind]
+        [--out docs/benchmarks.md]
 
-The table goes between ``<!-- bench:status -->`` and ``<!-- /bench:status -->``.
+The tables go between ``<!-- bench:status -->`` and ``<!-- /bench:status -->`` and
+between ``<!-- bench:status-instructions -->`` and its end mark.
 """
 
 from __future__ import annotations
@@ -29,6 +36,7 @@ import os
 import platform
 import random
 import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -44,6 +52,7 @@ from live_api import LiveApi  # noqa: E402
 from sections import put_section  # noqa: E402
 
 BEGIN, END = "<!-- bench:status -->", "<!-- /bench:status -->"
+IBEGIN, IEND = "<!-- bench:status-instructions -->", "<!-- /bench:status-instructions -->"
 PG_ADMIN = os.environ.get("TO2CAD_TEST_PG_ADMIN_URL", "postgresql://postgres@127.0.0.1:5432/test")
 REDIS = os.environ.get("TO2CAD_BENCH_REDIS_URL", "redis://127.0.0.1:6379/14")
 
@@ -98,7 +107,29 @@ def _percentile(values: list[float], q: float) -> float:
     return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
 
 
-def run_mode(mode: str, folder: Path, gets: int, pollers: int, seconds: float) -> dict:
+def instructions_per_get(api: LiveApi, path: str, headers: dict[str, str], n: int,
+                         out_file: Path) -> float:
+    """User-space instructions (millions) per keep-alive GET of ``path``, counted by the
+    callgrind the API runs under (instrumentation on only around the ``n`` GETs)."""
+    pid = str(api.pid)
+    with httpx.Client(base_url=api.base_url, headers=headers, timeout=120) as client:
+        for _ in range(50):
+            client.get(path)
+        subprocess.run(["callgrind_control", "-i", "on", pid], check=True, capture_output=True)
+        subprocess.run(["callgrind_control", "-z", pid], check=True, capture_output=True)
+        for _ in range(n):
+            if client.get(path).status_code != 200:
+                raise RuntimeError(f"GET {path} failed")
+        subprocess.run(["callgrind_control", "-d", pid], check=True, capture_output=True)
+        subprocess.run(["callgrind_control", "-i", "off", pid], check=True, capture_output=True)
+    dumps = sorted(out_file.parent.glob(out_file.name + ".*"), key=lambda p: p.stat().st_mtime)
+    for line in dumps[-1].read_text().splitlines():
+        if line.startswith(("summary:", "totals:")):
+            return int(line.split()[1]) / n / 1e6
+    raise RuntimeError(f"no totals in {dumps[-1]}")
+
+
+def _api(mode: str, folder: Path, **kwargs: object) -> tuple[LiveApi, str | None]:
     env: dict[str, str] = {"rate_limit_requests": "1000000", "max_active_jobs_per_tenant": "0"}
     database = None
     if mode == "distributed":
@@ -109,15 +140,49 @@ def run_mode(mode: str, folder: Path, gets: int, pollers: int, seconds: float) -
             conn.execute(f'CREATE DATABASE "{database}"')
         env.update(database_url=f"{PG_ADMIN.rsplit('/', 1)[0]}/{database}", broker_url=REDIS,
                    queue_name=f"bench-{database}")
-    api = LiveApi(folder / mode / "data", **env)
     (folder / mode).mkdir(parents=True)
+    return LiveApi(folder / mode / "data", **kwargs, **env), database  # type: ignore[arg-type]
+
+
+def _drop(database: str | None) -> None:
+    if database is not None:
+        import psycopg
+
+        with psycopg.connect(PG_ADMIN, autocommit=True) as conn:
+            conn.execute(f'DROP DATABASE IF EXISTS "{database}" WITH (FORCE)')
+
+
+def _jobs(api: LiveApi, n: int) -> tuple[dict[str, str], list[str]]:
+    key = api.command("keys", "create", "--tenant", "bench").strip().splitlines()[-1]
+    headers = {"X-API-Key": key}
+    with httpx.Client(base_url=api.base_url, headers=headers, timeout=120) as client:
+        job_ids = [client.post("/v1/jobs", files={"file": ("box.stl", _box())}).json()["id"]
+                   for _ in range(n)]
+    return headers, job_ids
+
+
+def run_callgrind(mode: str, folder: Path, gets: int) -> dict:
+    out_file = folder / f"callgrind-{mode}.out"
+    api, database = _api(mode, folder, ready_timeout_s=900.0, wrapper=(
+        "valgrind", "--tool=callgrind", "--instr-atstart=no",
+        f"--callgrind-out-file={out_file}"))
     try:
         api.start()
-        key = api.command("keys", "create", "--tenant", "bench").strip().splitlines()[-1]
-        headers = {"X-API-Key": key}
-        with httpx.Client(base_url=api.base_url, headers=headers) as client:
-            job_ids = [client.post("/v1/jobs", files={"file": ("box.stl", _box())}).json()["id"]
-                       for _ in range(20)]
+        headers, job_ids = _jobs(api, 1)
+        load = os.getloadavg()[0]
+        healthz = instructions_per_get(api, "/healthz", headers, gets, out_file)
+        status = instructions_per_get(api, f"/v1/jobs/{job_ids[0]}", headers, gets, out_file)
+        return {"mode": mode, "load": load, "healthz_m": healthz, "status_m": status}
+    finally:
+        api.stop()
+        _drop(database)
+
+
+def run_mode(mode: str, folder: Path, gets: int, pollers: int, seconds: float) -> dict:
+    api, database = _api(mode, folder)
+    try:
+        api.start()
+        headers, job_ids = _jobs(api, 20)
         load = os.getloadavg()[0]
         healthz = cpu_per_get(api, "/healthz", headers, gets)
         status = cpu_per_get(api, f"/v1/jobs/{job_ids[0]}", headers, gets)
@@ -132,11 +197,7 @@ def run_mode(mode: str, folder: Path, gets: int, pollers: int, seconds: float) -
                 "load_after": os.getloadavg()[0]}
     finally:
         api.stop()
-        if database is not None:
-            import psycopg
-
-            with psycopg.connect(PG_ADMIN, autocommit=True) as conn:
-                conn.execute(f'DROP DATABASE IF EXISTS "{database}" WITH (FORCE)')
+        _drop(database)
 
 
 def table(rows: list[dict], pollers: int, seconds: float) -> str:
@@ -151,6 +212,23 @@ def table(rows: list[dict], pollers: int, seconds: float) -> str:
     return "\n".join(out) + "\n"
 
 
+def write_instructions(out: Path, rows: list[dict], gets: int) -> None:
+    lines = ["| mode | load | M instructions per GET /healthz | M instructions per GET "
+             "/v1/jobs/{id} |", "|---|---|---|---|"]
+    lines += [f"| {r['mode']} | {r['load']:.2f} | {r['healthz_m']:.2f} | {r['status_m']:.2f} |"
+              for r in rows]
+    text = "\n".join(lines) + "\n"
+    print(text)
+    when = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
+    put_section(out, IBEGIN, IEND, (
+        f"## Status endpoint by instruction count (bench/bench_status.py --callgrind, {when}, "
+        f"{platform.machine()})\n\n"
+        "The API under `valgrind --tool=callgrind --instr-atstart=no`, a key, rate-limit "
+        f"counting; user-space instructions per keep-alive GET over {gets} GETs after 50 for "
+        "warm-up, which the machine's load does not change. /healthz is a sync route (a "
+        "thread hop and FastAPI serialising a dict).\n\n" + text))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--modes", nargs="*", default=["embedded", "distributed"],
@@ -158,9 +236,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--gets", type=int, default=2000)
     ap.add_argument("--pollers", type=int, default=200)
     ap.add_argument("--seconds", type=float, default=30.0)
+    ap.add_argument("--callgrind", action="store_true",
+                    help="count instructions per GET under callgrind instead")
+    ap.add_argument("--callgrind-gets", type=int, default=100)
     ap.add_argument("--out", type=Path, default=REPO / "docs" / "benchmarks.md")
     args = ap.parse_args(argv)
     folder = Path(tempfile.mkdtemp(prefix="bench-status-"))
+    if args.callgrind:
+        try:
+            rows = [run_callgrind(m, folder, args.callgrind_gets) for m in args.modes]
+        finally:
+            shutil.rmtree(folder, ignore_errors=True)
+        write_instructions(args.out, rows, args.callgrind_gets)
+        return 0
     try:
         rows = [run_mode(m, folder, args.gets, args.pollers, args.seconds) for m in args.modes]
     finally:

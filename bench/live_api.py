@@ -25,7 +25,10 @@ def free_port() -> int:
 class LiveApi:
     """``to2cad api`` with ``TO2CAD_*`` = ``env`` (nothing else of the caller's TO2CAD_*)."""
 
-    def __init__(self, data_dir: Path, **env: str) -> None:
+    def __init__(self, data_dir: Path, *, wrapper: tuple[str, ...] = (),
+                 ready_timeout_s: float = 60.0, **env: str) -> None:
+        """``wrapper``: a command the API runs under (e.g. valgrind); ``env``: TO2CAD_*."""
+        self.wrapper, self.ready_timeout_s = list(wrapper), ready_timeout_s
         self.port = free_port()
         self.base_url = f"http://127.0.0.1:{self.port}"
         self.env = {k: v for k, v in os.environ.items() if not k.startswith("TO2CAD_")}
@@ -43,10 +46,10 @@ class LiveApi:
     def start(self) -> LiveApi:
         with open(self.log, "ab") as log:
             self.process = subprocess.Popen(
-                [sys.executable, "-m", "cli.main", "api", "--host", "127.0.0.1",
+                [*self.wrapper, sys.executable, "-m", "cli.main", "api", "--host", "127.0.0.1",
                  "--port", str(self.port)], env=self.env, stdout=log, stderr=log,
                 stdin=subprocess.DEVNULL, start_new_session=True)
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + self.ready_timeout_s
         while time.monotonic() < deadline:
             try:
                 if httpx.get(f"{self.base_url}/readyz", timeout=2).status_code == 200:
