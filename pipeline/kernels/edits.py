@@ -26,7 +26,7 @@ from OCP.OCP.collections import List_TopoDS_Shape as TopTools_ListOfShape
 
 from pipeline.errors import ExportFailed, PipelineError
 from pipeline.kernels.faces import ray_crossings
-from pipeline.kernels.gmsh_child import run_in_child
+from pipeline.kernels.gmsh_child import ChildCall, run_in_child, start_in_child
 from pipeline.kernels.occ import (
     BooleanFailed,
     boolean,
@@ -36,7 +36,7 @@ from pipeline.kernels.occ import (
     shape_volume,
 )
 
-__all__ = ["first_edits", "first_edits_in_process"]
+__all__ = ["first_edits", "start_first_edits", "first_edits_in_process"]
 
 _AXES = "xyz"
 #: drill lines tried per side of the grid across the shortest side
@@ -53,6 +53,13 @@ def first_edits(step: bytes, *, timeout_s: float,
     ``timeout_s`` s (raises ``ExportFailed`` then, or when the child fails)."""
     return run_in_child("pipeline.kernels.edits:first_edits_in_process", {"step": step},
                         timeout_s=timeout_s, label="edit check", on_step=on_step)
+
+
+def start_first_edits(step: bytes, *, timeout_s: float) -> ChildCall:
+    """:func:`first_edits` started in a child process and not waited for (its
+    :meth:`~pipeline.kernels.gmsh_child.ChildCall.result` is the facts)."""
+    return start_in_child("pipeline.kernels.edits:first_edits_in_process", {"step": step},
+                          timeout_s=timeout_s, label="edit check")
 
 
 def first_edits_in_process(step: bytes, *,

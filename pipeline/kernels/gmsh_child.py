@@ -36,7 +36,7 @@ from typing import Any
 from pipeline.errors import ExportFailed
 from pipeline.tolerances import GMSH_CHILD_POLL_S, GMSH_CHILD_PROGRESS_S
 
-__all__ = ["run_in_child"]
+__all__ = ["ChildCall", "run_in_child", "start_in_child"]
 
 _CALL, _PROGRESS, _RESULT, _STDERR = "call.pkl", "steps.jsonl", "result.pkl", "stderr.txt"
 #: The directory holding the ``pipeline`` package: the child's working directory,
@@ -69,30 +69,90 @@ def run_in_child(target: str, kwargs: dict[str, Any], *, timeout_s: float, label
         Timeout, an error raised in the child (its message), or a child that
         died without a result (exit status or signal).
     """
-    with tempfile.TemporaryDirectory(prefix="to2cad_gmsh_") as tmp:
-        with open(os.path.join(tmp, _CALL), "wb") as fh:
-            pickle.dump({"target": target, "kwargs": kwargs}, fh,
-                        protocol=pickle.HIGHEST_PROTOCOL)
-        with open(os.path.join(tmp, _STDERR), "wb") as err:
-            proc = subprocess.Popen(
-                [sys.executable, "-m", "pipeline.kernels.gmsh_child", tmp, str(os.getpid())],
-                cwd=_PACKAGE_ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                stderr=err, start_new_session=True, close_fds=True)
+    with start_in_child(target, kwargs, timeout_s=timeout_s, label=label) as call:
+        if on_start is not None:
+            on_start(call.pid)
+        return call.result(on_step)
+
+
+class ChildCall:
+    """A :func:`run_in_child` call started and not waited for yet: the caller does other
+    work meanwhile (the child runs on the other core) and then asks for :meth:`result`.
+    Used as a context manager, leaving the ``with`` block kills a child whose result was
+    not taken (an exception in between, a cancelled job)."""
+
+    def __init__(self, target: str, kwargs: dict[str, Any], *, timeout_s: float,
+                 label: str) -> None:
+        self.label, self.timeout_s = label, timeout_s
+        self.started = time.monotonic()
+        self._dir = tempfile.TemporaryDirectory(prefix="to2cad_gmsh_")
+        self._tmp = self._dir.name
         try:
-            if on_start is not None:
-                on_start(proc.pid)
-            _wait(proc, tmp, timeout_s, label, on_step)
+            with open(os.path.join(self._tmp, _CALL), "wb") as fh:
+                pickle.dump({"target": target, "kwargs": kwargs}, fh,
+                            protocol=pickle.HIGHEST_PROTOCOL)
+            with open(os.path.join(self._tmp, _STDERR), "wb") as err:
+                self._proc = subprocess.Popen(
+                    [sys.executable, "-m", "pipeline.kernels.gmsh_child", self._tmp,
+                     str(os.getpid())],
+                    cwd=_PACKAGE_ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                    stderr=err, start_new_session=True, close_fds=True)
         except BaseException:
-            _kill(proc)
+            self._dir.cleanup()
             raise
-        return _result(proc, tmp)
+        self._closed = False
+
+    @property
+    def pid(self) -> int:
+        return self._proc.pid
+
+    def result(self, on_step: Callable[[str, float], None] | None = None) -> Any:
+        """Wait for the child (until ``timeout_s`` after its start) and return its value;
+        raises as :func:`run_in_child` does. The child's steps made before this call are
+        passed to ``on_step`` first."""
+        if self._closed:
+            raise RuntimeError(f"the {self.label} child's result was taken already")
+        try:
+            remaining = self.timeout_s - (time.monotonic() - self.started)
+            _wait(self._proc, self._tmp, remaining, self.label, on_step,
+                  limit_s=self.timeout_s)
+            return _result(self._proc, self._tmp)
+        except BaseException:
+            _kill(self._proc)
+            raise
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        """Kill the child if it still runs, and remove its directory."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._proc.poll() is None:
+            _kill(self._proc)
+        self._dir.cleanup()
+
+    def __enter__(self) -> ChildCall:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def start_in_child(target: str, kwargs: dict[str, Any], *, timeout_s: float,
+                   label: str) -> ChildCall:
+    """Start ``target(**kwargs, on_step=...)`` in a child process and return at once
+    (see :func:`run_in_child` for the arguments; :meth:`ChildCall.result` waits)."""
+    return ChildCall(target, kwargs, timeout_s=timeout_s, label=label)
 
 
 def _wait(proc: subprocess.Popen[bytes], tmp: str, timeout_s: float, label: str,
-          on_step: Callable[[str, float], None] | None) -> None:
+          on_step: Callable[[str, float], None] | None, *,
+          limit_s: float | None = None) -> None:
     """Poll the child; forward each of its steps in order (stage timing, callbacks
     waiting for a step) and repeat the latest every ``GMSH_CHILD_PROGRESS_S``
-    (cancellation checks)."""
+    (cancellation checks). Kills it ``timeout_s`` from now (``limit_s``: the limit the
+    message names, when part of it was spent before the wait)."""
     start = last_report = time.monotonic()
     log = _StepLog(os.path.join(tmp, _PROGRESS))
     while True:
@@ -115,7 +175,8 @@ def _wait(proc: subprocess.Popen[bytes], tmp: str, timeout_s: float, label: str,
             log.read_new()
             where = f" (it was at '{log.last[0]}')" if log.last else ""
             _kill(proc)
-            raise ExportFailed(f"gmsh did not finish the {label} within {timeout_s:g} s{where}.")
+            limit = timeout_s if limit_s is None else limit_s
+            raise ExportFailed(f"gmsh did not finish the {label} within {limit:g} s{where}.")
 
 
 class _StepLog:

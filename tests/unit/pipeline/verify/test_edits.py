@@ -17,7 +17,7 @@ from pipeline.core.topology import split_bodies
 from pipeline.ingest.stage import ingest
 from pipeline.kernels.occ import faceted_solid, fix_orientation, shape_volume, write_step
 from pipeline.params import ReconstructParams
-from pipeline.verify.edits import edit_check, edit_failures, edit_warnings
+from pipeline.verify.edits import edit_check, edit_failures, edit_warnings, start_edit_check
 
 DATA = Path(__file__).resolve().parents[3] / "data"
 
@@ -71,6 +71,22 @@ def test_edits_that_run_out_of_time_fail_the_check_not_the_job() -> None:
     box = BRepPrimAPI_MakeBox(30.0, 20.0, 10.0).Shape()
     report = edit_check(write_step(box), timeout_s=0.05)
     assert report == {"passed": False, "failures": ["the edits did not finish within 0.05 s"],
-                      "seconds": report["seconds"]}
+                      "seconds": report["seconds"], "seconds_waited": report["seconds_waited"]}
     assert edit_warnings(report) == ["a CAD user's first edits fail on the STEP: the edits "
                                      "did not finish within 0.05 s"]
+
+
+def test_a_started_check_runs_while_the_caller_works_and_dies_with_its_block() -> None:
+    import os
+
+    box = BRepPrimAPI_MakeBox(30.0, 20.0, 10.0).Shape()
+    step = write_step(box)
+    with start_edit_check(step) as pending:
+        pid = pending._call.pid
+        assert os.path.exists(f"/proc/{pid}")  # started, not waited for
+        report = pending.report()
+    assert report["passed"] and report["split"]["axis"] == "x"
+    assert report["seconds_waited"] <= report["seconds"]
+    with start_edit_check(step) as unread:
+        pid = unread._call.pid
+    assert not os.path.exists(f"/proc/{pid}")  # left unread: killed and reaped
