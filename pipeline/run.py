@@ -46,9 +46,9 @@ from pipeline.prepare import PrepareResult, prepare
 from pipeline.progress import ProgressAbort, guard, reraise_if_host
 from pipeline.reconstruct.contract import ReconstructInputs
 from pipeline.reconstruct.polygonal.quadmesh import QuadLayout
-from pipeline.reconstruct.stage import reconstruct
+from pipeline.reconstruct.stage import Reconstruction, reconstruct
 from pipeline.reconstruct.thicken import scaled_shape
-from pipeline.verify.edits import edit_check, edit_warnings
+from pipeline.verify.edits import PendingEdits, edit_warnings, start_edit_check
 from pipeline.verify.extras import ProposalFE, verify_extras
 from pipeline.verify.report import build_report, report_json
 from pipeline.verify.report_html import render_report_html
@@ -304,7 +304,6 @@ class _Built:
 def _build(analysis: Analysis, params: ReconstructParams, load_case: LoadCase | None,
            tracker: _Tracker) -> _Built:
     """reconstruct → export → verify of ``analysis`` with ``params``."""
-    ingested, medial = analysis.ingested, analysis.medial
     with tracker.stage("reconstruct", ReconstructionFailed):
         shape = _shape_to_cover(analysis, params, tracker.sub("reconstruct"))
         prepared = shape.prepared
@@ -315,6 +314,17 @@ def _build(analysis: Analysis, params: ReconstructParams, load_case: LoadCase | 
             quad_layout=shape.quad_layout),
             on_step=tracker.sub("reconstruct"))
     tracker.warn([*recon.report.get("warnings", ()), *shape.warnings])
+    # the edit check needs only the STEP: it runs in its child on the other core while
+    # export meshes (the box's 2.3 s check, 1.5 s of it the child's OCP import)
+    with start_edit_check(recon.step) as edits:
+        return _export_and_verify(analysis, params, load_case, tracker, shape, recon, edits)
+
+
+def _export_and_verify(analysis: Analysis, params: ReconstructParams,
+                       load_case: LoadCase | None, tracker: _Tracker, shape: _Shape,
+                       recon: Reconstruction, pending_edits: PendingEdits) -> _Built:
+    """export → verify of the accepted ``recon`` (its edit check already started)."""
+    ingested, medial, prepared = analysis.ingested, analysis.medial, shape.prepared
     # the proposal is the input: its load regions, tet size and FE result stay the parent's
     proposal_case = load_case
     if load_case is not None and shape.report is not None:
@@ -350,7 +360,7 @@ def _build(analysis: Analysis, params: ReconstructParams, load_case: LoadCase | 
             proposal_element_size_mm=None if proposal_case is None
             else _proposal_element_size(analysis, params.fea_element_size_mm, input_sizing),
             stored_proposal=analysis.proposal_fe, on_step=tracker.sub("verify"))
-        edits = edit_check(recon.step, on_step=tracker.sub("verify"))
+        edits = pending_edits.report(on_step=tracker.sub("verify"))
         extra = {**extras.report, "edit_check": edits, "ideal_geometry": analysis.ideal.report,
                  "decomposition": _decomposition_report(analysis)}
         if shape.report is not None:
@@ -558,6 +568,13 @@ def compile_kernels() -> float:
     from pipeline.medial.compute import medial_axis
 
     medial_axis(mesh, normals)
+    from pipeline.medial.importance import unimportant_balls
+
+    # the importance test's geodesic search: a sphere's balls all have far contacts, so
+    # medial_axis above never reaches it (the first box job compiled it for ~20 s); a
+    # small ball just inside one sample has no contact but that sample
+    unimportant_balls(vertices, mesh.faces, np.array([0]), vertices[:1] * 0.95,
+                      np.array([0.5]), min_ratio=2.0, cap_mm=5.0, contact_mm=0.1)
 
     SurfaceData(mesh).region(np.ones(mesh.n_faces, dtype=bool), 0)
     from pipeline.core.voxel import HoleCut, ball_union_surface
