@@ -101,6 +101,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scale", type=float, default=1.25)
     ap.add_argument("--timeout", type=float, default=900.0)
     ap.add_argument("--out", type=Path, default=REPO / "docs" / "benchmarks.md")
+    ap.add_argument("--reports", type=Path, default=None,
+                    help="write each case's first and variant report.json there")
+    ap.add_argument("--only", default=None,
+                    help="comma-separated case names to run (box_hole_fine, box_hole_coarse, "
+                         "largest)")
     args = ap.parse_args(argv)
     try:
         largest = _largest(args.corpus)
@@ -113,10 +118,15 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     load = os.getloadavg()[0]
     child_args = SimpleNamespace(strategy="auto", scale=args.scale, companions=False,
-                                 reports=None, timeout=args.timeout)
+                                 reports=args.reports, timeout=args.timeout)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for stl in [*_box_files(Path(tmp)), largest]:
+        cases = [*_box_files(Path(tmp)), largest]
+        if args.only:
+            wanted = set(args.only.split(","))
+            cases = [p for p in cases if p.stem in wanted
+                     or ("largest" in wanted and p == largest)]
+        for stl in cases:
             row = {**_in_child(stl, child_args), "triangles": _n_triangles(stl)}
             rows.append(row)
             print(json.dumps(row), flush=True)
