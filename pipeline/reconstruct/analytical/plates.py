@@ -249,8 +249,12 @@ def _cells_of_boxes(lo: np.ndarray, hi: np.ndarray,
 def _mark_triangles(covered: np.ndarray, tri: np.ndarray) -> None:
     """Set the cells whose centres lie in the triangles (m, 3, 2) (cell coordinates, cell
     centres at integers). Slivers that cover no centre leave gaps the caller's closing
-    fills; marking their corners too grew the outline by half a cell (+0.6 % volume)."""
-    owner, i, j = _cells_of_boxes(tri.min(axis=1), tri.max(axis=1), covered.shape)
+    fills; marking their corners too grew the outline by half a cell (+0.6 % volume).
+
+    Only the cells within one of each triangle's cross-section on each raster row are
+    tested (:func:`_row_spans`): testing every cell of the bounding boxes took 8 s on a
+    CAD box's 20,000 triangles, whose long slivers each span most of the raster."""
+    owner, i, j = _row_spans(tri, covered.shape)
     p = np.column_stack([i, j]).astype(np.float64)
     t = tri[owner]
     side = [(t[:, (k + 1) % 3, 0] - t[:, k, 0]) * (p[:, 1] - t[:, k, 1])
@@ -259,6 +263,38 @@ def _mark_triangles(covered: np.ndarray, tri: np.ndarray) -> None:
     inside = ((side[0] >= -eps) & (side[1] >= -eps) & (side[2] >= -eps)) | \
         ((side[0] <= eps) & (side[1] <= eps) & (side[2] <= eps))
     covered[i[inside], j[inside]] = True
+
+
+def _row_spans(tri: np.ndarray,
+               shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(owner, i, j): the cells of each triangle's (m, 3, 2) (cell coordinates) bounding
+    box within one column of its cross-section on their row: a superset of the cells whose
+    centres it holds (the test's tolerance reaches ~1e-5 cells past a sliver's tip; a
+    zero-area triangle is held to its box, as by the box-wide test), of size about its
+    area + 3 x its rows."""
+    y, x = tri[:, :, 0], tri[:, :, 1]
+    top = np.array(shape) - 1
+    first = np.clip(np.ceil(tri.min(axis=1)), 0, top).astype(np.int64)
+    last = np.clip(np.floor(tri.max(axis=1)), 0, top).astype(np.int64)
+    n = (last[:, 0] - first[:, 0] + 1).clip(min=0)
+    owner = np.repeat(np.arange(len(tri)), n)
+    row = first[owner, 0] + np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)
+    at = np.clip(row, y.min(axis=1)[owner], y.max(axis=1)[owner])
+    lo, hi = np.full(len(row), np.inf), np.full(len(row), -np.inf)
+    for k in range(3):
+        ya, yb, xa, xb = (c[owner] for c in (y[:, k], y[:, (k + 1) % 3], x[:, k],
+                                             x[:, (k + 1) % 3]))
+        spans = (np.minimum(ya, yb) <= at) & (at <= np.maximum(ya, yb))
+        flat = ya == yb
+        cut = xa + (at - ya) * (xb - xa) / np.where(flat, 1.0, yb - ya)
+        lo = np.where(spans, np.minimum(lo, np.where(flat, np.minimum(xa, xb), cut)), lo)
+        hi = np.where(spans, np.maximum(hi, np.where(flat, np.maximum(xa, xb), cut)), hi)
+    j0 = np.maximum(np.floor(np.clip(lo, -2.0, top[1] + 2.0)) - 1, first[owner, 1])
+    j1 = np.minimum(np.ceil(np.clip(hi, -2.0, top[1] + 2.0)) + 1, last[owner, 1])
+    m = (j1 - j0 + 1).clip(min=0).astype(np.int64)
+    pair = np.repeat(np.arange(len(row)), m)
+    col = j0.astype(np.int64)[pair] + np.arange(int(m.sum())) - np.repeat(np.cumsum(m) - m, m)
+    return owner[pair], row[pair], col
 
 
 def _mark_discs(covered: np.ndarray, centers: np.ndarray, radii: np.ndarray) -> None:
