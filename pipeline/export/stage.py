@@ -13,7 +13,7 @@ from typing import Any
 from pipeline.core.mesh import Mesh
 from pipeline.errors import ExportFailed
 from pipeline.export.fea.artifacts import fea_artifacts
-from pipeline.export.fea.mesh import FeaMesh, fea_mesh, transfer_named_groups
+from pipeline.export.fea.mesh import FeaMesh, start_fea_mesh, transfer_named_groups
 from pipeline.export.fea.sizing import default_element_size_mm
 from pipeline.export.preview import preview_glb
 from pipeline.ingest.loadcase import LoadCase
@@ -72,15 +72,17 @@ def export(
     by distance (:func:`~pipeline.export.fea.mesh.transfer_named_groups`).
     """
     progress = guard(on_step)
-    progress("preview", 0.0)
-    glb = preview_glb(reconstruction, input_mesh if ghost_mesh is None else ghost_mesh,
-                      skeleton=skeleton)
     size = fea_element_size_mm or default_element_size_mm(input_mesh)
-    try:
-        fea = fea_mesh(step, element_size_mm=size, order=fea_order,
-                       on_step=lambda name, f: progress(name, 0.1 + 0.8 * f))
-    except ExportFailed as exc:  # DESIGN §3.7: the surface's tet mesh always exists
-        fea = _surface_fea(step, reconstruction, fallback_surface, size, exc.message, progress)
+    # gmsh meshes in its child on the other core while this process writes the preview
+    with start_fea_mesh(step, element_size_mm=size, order=fea_order) as meshing:
+        progress("preview", 0.0)
+        glb = preview_glb(reconstruction, input_mesh if ghost_mesh is None else ghost_mesh,
+                          skeleton=skeleton)
+        try:
+            fea = meshing.result(on_step=lambda name, f: progress(name, 0.1 + 0.8 * f))
+        except ExportFailed as exc:  # DESIGN §3.7: the surface's tet mesh always exists
+            fea = _surface_fea(step, reconstruction, fallback_surface, size, exc.message,
+                               progress)
     progress("FEA files", 0.9)
     files, groups = fea_artifacts(fea, load_case)
     return ExportResult(artifacts={"preview.glb": glb, **files}, fea=fea,

@@ -20,7 +20,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from pipeline.errors import ExportFailed
-from pipeline.kernels.gmsh_child import run_in_child
+from pipeline.kernels.gmsh_child import ChildCall, start_in_child
 from pipeline.progress import reraise_if_host
 from pipeline.tolerances import (
     FEA_MIN_SICN,
@@ -32,6 +32,7 @@ from pipeline.tolerances import (
 
 __all__ = ["GMSH_LOCK", "TET4", "TET10", "ALGO_DELAUNAY", "ALGO_HXT", "session",
            "element_qualities", "optimise_tets", "tet_arrays", "load_step", "surface_mesh_ok",
+           "start_surface_mesh_check", "surface_mesh_verdict",
            "surface_mesh_ok_in_process"]
 
 #: one gmsh session per process at a time (gmsh's state is global)
@@ -192,11 +193,23 @@ def surface_mesh_ok(step: bytes, element_size_mm: float, *,
                     timeout_s: float = GMSH_SURFACE_TIMEOUT_S) -> tuple[bool, str]:
     """Gate: can gmsh mesh every surface of the STEP within ``timeout_s`` (s, in a
     child process)? Returns (ok, message); a timeout or a crashed child fails it."""
+    with start_surface_mesh_check(step, element_size_mm, timeout_s=timeout_s) as check:
+        return surface_mesh_verdict(check)
+
+
+def start_surface_mesh_check(step: bytes, element_size_mm: float, *,
+                             timeout_s: float = GMSH_SURFACE_TIMEOUT_S) -> ChildCall:
+    """:func:`surface_mesh_ok` started in its child and not waited for: the caller works
+    meanwhile, then takes :func:`surface_mesh_verdict` (a ``with`` block kills it unread)."""
+    return start_in_child("pipeline.kernels.gmsh:surface_mesh_ok_in_process",
+                          {"step": step, "element_size_mm": element_size_mm},
+                          timeout_s=timeout_s, label="2D surface mesh")
+
+
+def surface_mesh_verdict(check: ChildCall) -> tuple[bool, str]:
+    """(ok, message) of a started :func:`start_surface_mesh_check` (waits for it)."""
     try:
-        ok, message = run_in_child(
-            "pipeline.kernels.gmsh:surface_mesh_ok_in_process",
-            {"step": step, "element_size_mm": element_size_mm},
-            timeout_s=timeout_s, label="2D surface mesh")
+        ok, message = check.result()
     except ExportFailed as exc:
         return False, exc.message
     return bool(ok), str(message)

@@ -33,7 +33,7 @@ from pipeline.core.mesh import Mesh
 from pipeline.core.meshops import merge_vertices
 from pipeline.decompose.ideal import IdealGeometry, apply_ideal
 from pipeline.kernels.facecheck import first_crossing_pair
-from pipeline.kernels.gmsh import surface_mesh_ok
+from pipeline.kernels.gmsh import start_surface_mesh_check, surface_mesh_verdict
 from pipeline.kernels.occ import ShapeCheck, check_shape, read_step, tessellate_faces, write_step
 from pipeline.tolerances import (
     FACE_CROSSING_CHECK_BUDGET_S,
@@ -154,11 +154,15 @@ class Judge:
         if not all(g.passed for g in solid) or judged.surface is not None:
             return judged
         t0 = time.perf_counter()
-        surface, face_of = tessellate_faces(judged.shape,
-                                            TESSELLATION_DEFLECTION_FRACTION * self.diag)
-        distance = two_sided_distance(self.reference, surface)
-        crossings = face_crossing_gate(judged.shape, surface, face_of, diag_mm=self.diag)
-        gmsh_ok, gmsh_msg = surface_mesh_ok(judged.step, FEA_ELEMENT_SIZE_FRACTION * self.diag)
+        # gmsh's surface mesh needs only the STEP: its child runs on the other core while
+        # this process tessellates, measures the distance and looks for crossing faces
+        with start_surface_mesh_check(judged.step,
+                                      FEA_ELEMENT_SIZE_FRACTION * self.diag) as gmsh_check:
+            surface, face_of = tessellate_faces(judged.shape,
+                                                TESSELLATION_DEFLECTION_FRACTION * self.diag)
+            distance = two_sided_distance(self.reference, surface)
+            crossings = face_crossing_gate(judged.shape, surface, face_of, diag_mm=self.diag)
+            gmsh_ok, gmsh_msg = surface_mesh_verdict(gmsh_check)
         gates = (
             *solid,
             gate("p95_pct_diag", distance["p95_pct_diag"] <= GATE_MAX_P95_PCT_DIAG,

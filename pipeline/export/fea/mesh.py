@@ -33,7 +33,7 @@ from pipeline.kernels.gmsh import (
     session,
     tet_arrays,
 )
-from pipeline.kernels.gmsh_child import run_in_child
+from pipeline.kernels.gmsh_child import ChildCall, start_in_child
 from pipeline.progress import reraise_if_host
 from pipeline.tolerances import (
     FEA_MIN_SICN_ORDER2,
@@ -41,7 +41,7 @@ from pipeline.tolerances import (
     GMSH_TET_TIMEOUT_S,
 )
 
-__all__ = ["FeaMesh", "fea_mesh", "named_groups", "transfer_named_groups",
+__all__ = ["FeaMesh", "fea_mesh", "start_fea_mesh", "named_groups", "transfer_named_groups",
            "fea_mesh_in_process"]
 
 #: A gmsh surface is a named STEP face if their centres of mass are within this
@@ -161,11 +161,22 @@ def fea_mesh(
     ExportFailed
         If gmsh cannot import or mesh the shape, or does not finish within ``timeout_s``.
     """
-    return run_in_child(
+    with start_fea_mesh(step, element_size_mm=element_size_mm, order=order,
+                        timeout_s=timeout_s) as call:
+        return call.result(on_step)
+
+
+def start_fea_mesh(step: bytes, *, element_size_mm: float, order: int = 1,
+                   timeout_s: float = GMSH_TET_TIMEOUT_S) -> ChildCall:
+    """:func:`fea_mesh` started in its child and not waited for: its
+    :meth:`~pipeline.kernels.gmsh_child.ChildCall.result` (with ``on_step``) is the
+    :class:`FeaMesh` (and raises as :func:`fea_mesh` does); a ``with`` block kills it
+    unread."""
+    return start_in_child(
         "pipeline.export.fea.mesh:fea_mesh_in_process",
         {"step": step, "element_size_mm": element_size_mm, "order": order,
          "named_faces": _named_face_props(step)},
-        timeout_s=timeout_s, label="3D mesh", on_step=on_step)
+        timeout_s=timeout_s, label="3D mesh")
 
 
 def fea_mesh_in_process(step: bytes, element_size_mm: float, order: int,
