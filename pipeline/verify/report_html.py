@@ -5,6 +5,12 @@ data URIs, so the page needs no network and no other file: the input next to
 the reconstruction coloured by its distance to the input, the medial skeleton
 coloured by thickness 2r (when the medial stage ran), and the FE strain-energy
 density of the reconstruction (when a load case was given).
+
+The figures are ``matplotlib.figure.Figure`` objects saved by the Agg canvas, never
+pyplot's global figure registry (whose import alone took 2 s): so the first two
+pictures, which need only the input and the reconstruction, can be drawn in a thread
+(:func:`start_pictures`) while the job's process waits for gmsh's and the edit check's
+children, and :func:`render_report_html` takes them from there.
 """
 
 from __future__ import annotations
@@ -13,13 +19,14 @@ import base64
 import html
 import io
 import json
+import threading
 from typing import Any
 
 import numpy as np
 
 from pipeline.core.mesh import Mesh
 
-__all__ = ["render_report_html"]
+__all__ = ["Pictures", "render_report_html", "start_pictures"]
 
 _MAX_DRAWN_FACES = 12_000
 _MAX_POINTS = 20_000
@@ -32,20 +39,17 @@ def render_report_html(
     reconstruction: Mesh,
     energy_skin: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     skeleton: tuple[np.ndarray, np.ndarray] | None = None,
+    pictures: Pictures | None = None,
 ) -> bytes:
     """UTF-8 HTML bytes.
 
     energy_skin : (nodes (n, 3), triangles (f, 3), density per triangle (f,) MPa), optional.
     skeleton : (points (k, 3) mm, radii (k,) mm), optional.
+    pictures : the deviation and skeleton pictures of ``input_mesh``, ``reconstruction``
+        and ``skeleton`` started by :func:`start_pictures` (drawn here when None).
     """
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    figures = [("Input (grey) and the reconstruction coloured by its distance to the input",
-                _deviation_png(input_mesh, reconstruction))]
-    if skeleton is not None and len(skeleton[0]):
-        figures.append(("Medial skeleton coloured by local thickness 2r",
-                        _skeleton_png(*skeleton)))
+    figures = pictures.figures() if pictures is not None else \
+        _input_figures(input_mesh, reconstruction, skeleton)
     if energy_skin is not None:
         figures.append(("FE strain-energy density on the reconstruction (all load sets)",
                         _energy_png(*energy_skin)))
@@ -59,6 +63,50 @@ def render_report_html(
             "<h1>to2cad reconstruction report</h1>" + "".join(b for b in body if b)
             + "</body></html>")
     return page.encode("utf-8")
+
+
+def _input_figures(input_mesh: Mesh, reconstruction: Mesh,
+                   skeleton: tuple[np.ndarray, np.ndarray] | None) -> list[tuple[str, bytes]]:
+    """(title, PNG) of the deviation picture and, with a skeleton, the skeleton's."""
+    figures = [("Input (grey) and the reconstruction coloured by its distance to the input",
+                _deviation_png(input_mesh, reconstruction))]
+    if skeleton is not None and len(skeleton[0]):
+        figures.append(("Medial skeleton coloured by local thickness 2r",
+                        _skeleton_png(*skeleton)))
+    return figures
+
+
+class Pictures:
+    """The deviation and skeleton pictures, drawn in a daemon thread (see the module
+    docstring); :meth:`figures` waits for them and raises what the drawing raised."""
+
+    def __init__(self, input_mesh: Mesh, reconstruction: Mesh,
+                 skeleton: tuple[np.ndarray, np.ndarray] | None) -> None:
+        self._figures: list[tuple[str, bytes]] = []
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._draw, name="report-pictures",
+                                        args=(input_mesh, reconstruction, skeleton),
+                                        daemon=True)
+        self._thread.start()
+
+    def _draw(self, *args: Any) -> None:
+        try:
+            self._figures = _input_figures(*args)
+        except BaseException as exc:  # noqa: BLE001 - handed to the thread that waits
+            self._error = exc
+
+    def figures(self) -> list[tuple[str, bytes]]:
+        """(title, PNG) pairs, in the page's order."""
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+        return list(self._figures)
+
+
+def start_pictures(input_mesh: Mesh, reconstruction: Mesh,
+                   skeleton: tuple[np.ndarray, np.ndarray] | None = None) -> Pictures:
+    """Start drawing the pictures that need only the input and the reconstruction."""
+    return Pictures(input_mesh, reconstruction, skeleton)
 
 
 _CSS = ("body{font-family:system-ui,sans-serif;max-width:1100px;margin:auto;padding:0 12px;"
@@ -302,17 +350,20 @@ def _lambert(corners: np.ndarray) -> np.ndarray:
     return np.asarray(_AMBIENT + _DIFFUSE * np.abs(unit @ _LIGHT))
 
 
-def _png(fig: Any) -> bytes:
-    import matplotlib.pyplot as plt
+def _new_figure(width_in: float, height_in: float) -> Any:
+    """A figure outside pyplot's registry (saved by the Agg canvas; thread-safe)."""
+    from matplotlib.figure import Figure
 
+    return Figure(figsize=(width_in, height_in))
+
+
+def _png(fig: Any) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=80, bbox_inches="tight")
-    plt.close(fig)
     return buf.getvalue()
 
 
 def _deviation_png(input_mesh: Mesh, recon: Mesh) -> bytes:
-    import matplotlib.pyplot as plt
     from scipy.spatial import cKDTree
 
     rng = np.random.default_rng(0)
@@ -320,7 +371,7 @@ def _deviation_png(input_mesh: Mesh, recon: Mesh) -> bytes:
     # (vertices + face centres): a picture, the exact numbers are in report.json
     samples = np.vstack([input_mesh.vertices, input_mesh.triangles.mean(axis=1)])
     dev, _ = cKDTree(samples).query(recon.triangles.mean(axis=1))
-    fig = plt.figure(figsize=(12, 5))
+    fig = _new_figure(12, 5)
     ax = _axes3d(fig, 1, 2, input_mesh.vertices)
     _draw_faces(ax, input_mesh.vertices, input_mesh.faces, None, "viridis", rng)
     ax.set_title("input")
@@ -332,13 +383,11 @@ def _deviation_png(input_mesh: Mesh, recon: Mesh) -> bytes:
 
 
 def _skeleton_png(points: np.ndarray, radii: np.ndarray) -> bytes:
-    import matplotlib.pyplot as plt
-
     rng = np.random.default_rng(0)
     if len(points) > _MAX_POINTS:
         keep = rng.choice(len(points), _MAX_POINTS, replace=False)
         points, radii = points[keep], radii[keep]
-    fig = plt.figure(figsize=(7, 6))
+    fig = _new_figure(7, 6)
     ax = _axes3d(fig, 1, 1, points)
     sc = ax.scatter(*points.T, c=2 * radii, s=2, cmap="turbo")
     fig.colorbar(sc, ax=ax, shrink=0.6, label="thickness 2r (mm)")
@@ -346,10 +395,8 @@ def _skeleton_png(points: np.ndarray, radii: np.ndarray) -> bytes:
 
 
 def _energy_png(nodes: np.ndarray, tris: np.ndarray, density: np.ndarray) -> bytes:
-    import matplotlib.pyplot as plt
-
     rng = np.random.default_rng(0)
-    fig = plt.figure(figsize=(7, 6))
+    fig = _new_figure(7, 6)
     ax = _axes3d(fig, 1, 1, nodes)
     mapper = _draw_faces(ax, nodes, tris, density, "inferno", rng, log=True)
     if mapper is not None:

@@ -11,7 +11,7 @@ from pipeline_shapes import box_triangles
 from pipeline.core.meshops import weld
 from pipeline.export.preview import preview_ghost, preview_glb
 from pipeline.verify.preview_check import glb_report
-from pipeline.verify.report_html import render_report_html
+from pipeline.verify.report_html import render_report_html, start_pictures
 
 
 def test_html_self_contained_with_pictures():
@@ -30,6 +30,18 @@ def test_html_self_contained_with_pictures():
     assert len(re.findall(r"src='data:image/png;base64,", page)) == 3
     assert "http://" not in page and "https://" not in page and "<link" not in page
     assert "a &lt;warning&gt;" in page and "1.1" in page
+
+
+def test_pictures_drawn_in_a_thread_are_the_pictures_drawn_inline():
+    box = weld(box_triangles(size=(10.0, 4.0, 2.0)))
+    skeleton = (np.asarray(box.vertices), np.full(box.n_vertices, 0.5))
+    report = {"strategy": "faceted", "warnings": []}
+    inline = render_report_html(report, input_mesh=box, reconstruction=box, skeleton=skeleton)
+    started = start_pictures(box, box, skeleton)
+    threaded = render_report_html(report, input_mesh=box, reconstruction=box,
+                                  pictures=started)
+    assert threaded == inline  # the same PNG bytes, in the same page
+    assert inline.decode().count("data:image/png;base64,") == 2
 
 
 def test_glb_check_and_ghost_budget():
