@@ -197,8 +197,10 @@ STIFFNESS_ORDER: int = 2
 #: surface around it, weighted by its hat function (pipeline/verify/stiffness.py).
 STIFFNESS_SUPPORT_COVER: float = 0.25
 #: The iterative elasticity solve stops when its strain energy's estimated relative
-#: error is below this (pipeline/verify/solver.py: _cg).
-STIFFNESS_ENERGY_RTOL: float = 1e-8
+#: error is below this (pipeline/verify/solver.py: _cg). The estimate is that of the
+#: iterate five steps back: on the 90k-tet cantilever the energy was 2.2e-7 from a 1e-11
+#: solve's at 1e-6 (39 iterations; 1e-8: 49), 300x below its stated discretisation error.
+STIFFNESS_ENERGY_RTOL: float = 1e-6
 #: Problems with at most this many unknowns are solved directly (SuperLU).
 STIFFNESS_DIRECT_MAX_DOFS: int = 10_000
 #: glTF preview budget (issue 6: typically <= 5 MB) and the ghost's face cap.

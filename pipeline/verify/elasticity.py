@@ -215,40 +215,94 @@ def element_energies(space: TetSpace, e_mpa: float, nu: float, u: np.ndarray) ->
                              lam, mu, np.ascontiguousarray(u, dtype=np.float64))
 
 
+@nb.njit(cache=True)
+def _pattern(local: np.ndarray, n: int, upper: bool
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Block sparsity of the matrix of elements ``local`` (k, q) over ``n`` nodes (−1:
+    left out): (indptr, sorted column indices, slot (k, q q) of each element block (a, b)
+    in the blocks, −1 when not stored). ``upper``: only the blocks with row ≤ column.
+
+    Row by row from the node → element lists, a stamp per node marking the columns seen:
+    linear in the element blocks, where sorting the (k q²) block keys took 2.2 s of a
+    4.6 s assembly on 90,575 P2 tets."""
+    k, q = local.shape
+    start = np.zeros(n + 1, np.int64)
+    for e in range(k):
+        for a in range(q):
+            if local[e, a] >= 0:
+                start[local[e, a] + 1] += 1
+    for i in range(n):
+        start[i + 1] += start[i]
+    fill = start[:-1].copy()
+    member = np.empty(start[n], np.int64)  # e q + a of every node's elements
+    for e in range(k):
+        for a in range(q):
+            i = local[e, a]
+            if i >= 0:
+                member[fill[i]] = e * q + a
+                fill[i] += 1
+    stamp = np.full(n, -1, np.int64)
+    indptr = np.zeros(n + 1, np.int64)
+    for i in range(n):
+        c = 0
+        for t in range(start[i], start[i + 1]):
+            e = member[t] // q
+            for b in range(q):
+                j = local[e, b]
+                if j >= 0 and (j >= i or not upper) and stamp[j] != i:
+                    stamp[j] = i
+                    c += 1
+        indptr[i + 1] = indptr[i] + c
+    indices = np.empty(indptr[n], np.int32)
+    slot = np.full((k, q * q), -1, np.int64)
+    where = np.empty(n, np.int64)
+    stamp[:] = -1
+    for i in range(n):
+        m = indptr[i]
+        for t in range(start[i], start[i + 1]):
+            e = member[t] // q
+            for b in range(q):
+                j = local[e, b]
+                if j >= 0 and (j >= i or not upper) and stamp[j] != i:
+                    stamp[j] = i
+                    indices[m] = j
+                    m += 1
+        indices[indptr[i]:indptr[i + 1]].sort()
+        for m in range(indptr[i], indptr[i + 1]):
+            where[indices[m]] = m
+        for t in range(start[i], start[i + 1]):
+            e, a = member[t] // q, member[t] % q
+            for b in range(q):
+                j = local[e, b]
+                if j >= 0 and (j >= i or not upper):
+                    slot[e, a * q + b] = where[j]
+    return indptr, indices, slot
+
+
 def stiffness_matrix(space: TetSpace, e_mpa: float, nu: float, *,
-                     keep: np.ndarray | None = None):  # type: ignore[no-untyped-def]
+                     keep: np.ndarray | None = None,
+                     upper: bool = False):  # type: ignore[no-untyped-def]
     """(3p × 3p) BSR stiffness matrix (N/mm) of ``space``, node-major (x, y, z per node).
 
     keep : optional (p,) bool; the rows and columns of the other nodes (held fixed) are
     left out and the nodes renumbered in order (the matrix is then 3·keep.sum() square).
+    upper : only the 3 × 3 blocks on and above the block diagonal (K is symmetric: half
+    the memory, and what :class:`pipeline.verify.solver.SymmetricBlocks` multiplies with).
     """
     from scipy.sparse import bsr_matrix
 
     lam, mu = lame(e_mpa, nu)
-    el = space.elements
-    q = el.shape[1]
     if keep is None:
         new = np.arange(space.n_nodes, dtype=np.int64)
     else:
         new = np.full(space.n_nodes, -1, np.int64)
         new[keep] = np.arange(int(keep.sum()))
     n_free = int(new.max()) + 1
-    local = new[el]
-    rows = np.repeat(local, q, axis=1).ravel()
-    cols = np.tile(local, (1, q)).ravel()
-    live = (rows >= 0) & (cols >= 0)
-    keys, _, inverse, _ = unique_ints(rows[live] * n_free + cols[live])
-    pair = np.full(rows.size, -1, np.int64)
-    pair[live] = inverse
-    data = np.zeros((len(keys), 3, 3))
-    _scatter_stiffness(space.points, space.corners, space.order, q, lam, mu,
-                       pair.reshape(len(el), q * q), data)
-    row_of, col_of = keys // n_free, keys % n_free
-    indptr = np.zeros(n_free + 1, np.int64)
-    np.cumsum(np.bincount(row_of, minlength=n_free), out=indptr[1:])
-    return bsr_matrix((data, col_of, indptr), shape=(3 * n_free, 3 * n_free))
-
-
+    q = space.elements.shape[1]
+    indptr, indices, slot = _pattern(new[space.elements], n_free, upper)
+    data = np.zeros((len(indices), 3, 3))
+    _scatter_stiffness(space.points, space.corners, space.order, q, lam, mu, slot, data)
+    return bsr_matrix((data, indices, indptr), shape=(3 * n_free, 3 * n_free))
 
 
 def _barycentric_mass(order: int) -> np.ndarray:

@@ -11,12 +11,14 @@ smoothed-aggregation V-cycle (pyamg, six rigid-body modes), one damped block-Jac
 
 Measured on a 52,544-tet bolt plate (232k P2 unknowns): pyamg's smoothed aggregation
 on the P2 matrix alone took 97 iterations, the two-level cycle 39 (30 with an exact
-coarse solve); Gauss–Seidel smoothing gave the same count as block Jacobi but a sweep
-cost 4–7 matrix-vector products in pyamg. On a 200 x 10 x 10 cantilever (90,575 tets)
-an exact coarse solve (SuperLU) saved 6 of 49 iterations and its factorisation cost
-three times the whole solve. CG stops on its estimate of the energy's error
-(:func:`_cg`): 49 iterations there instead of 119 to a 1e-6 relative residual, the
-energies equal to 3e-9.
+coarse solve). On a 200 x 10 x 10 cantilever (90,575 tets, 489k P2 unknowns) an exact
+coarse solve (SuperLU) saved 6 of 49 iterations and its factorisation cost three times
+the whole solve; two Jacobi steps each side saved 3 of 50. The P2 matrix is kept as its
+upper block triangle (:class:`SymmetricBlocks`, half the memory of scipy's BSR and twice
+as fast a product) and the P1 V-cycle is run by hand on CSR (:class:`_VCycle`); with CG
+stopped at a 1e-6 energy estimate (39 iterations) one P2 analysis of the cantilever took
+9.5-11.8 s CPU against 19.5-21.8 s before (alternating runs, load 4.3-4.9), the energy
+2.2e-7 from the 1e-8 solve's.
 """
 
 from __future__ import annotations
@@ -24,11 +26,13 @@ from __future__ import annotations
 import time
 from typing import Any
 
+import numba as nb
 import numpy as np
 
 from pipeline.tolerances import STIFFNESS_DIRECT_MAX_DOFS, STIFFNESS_ENERGY_RTOL
 
-__all__ = ["SolveFailed", "solve_linear", "solve_quadratic", "rigid_body_modes"]
+__all__ = ["SolveFailed", "SymmetricBlocks", "solve_linear", "solve_quadratic",
+           "rigid_body_modes"]
 
 _MAX_ITERATIONS = 1000
 #: steps whose terms estimate the energy error of the iterate that many steps back
@@ -65,15 +69,109 @@ def _direct(a: Any, rhs: list[np.ndarray]) -> list[np.ndarray]:
     return xs
 
 
-def _hierarchy(a1: Any, points1: np.ndarray) -> Any:
-    import pyamg
+@nb.njit(cache=True)
+def _symmetric_matvec(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray,
+                      x: np.ndarray, y: np.ndarray) -> None:
+    """y = K x from the 3 × 3 blocks on and above K's block diagonal (``data`` (9 b,)
+    row-major blocks): each off-diagonal block serves its row and, transposed, its column."""
+    y[:] = 0.0
+    for i in range(len(indptr) - 1):
+        u0, u1, u2 = x[3 * i], x[3 * i + 1], x[3 * i + 2]
+        s0 = s1 = s2 = 0.0
+        for t in range(indptr[i], indptr[i + 1]):
+            j, o = 3 * indices[t], 9 * t
+            x0, x1, x2 = x[j], x[j + 1], x[j + 2]
+            s0 += data[o] * x0 + data[o + 1] * x1 + data[o + 2] * x2
+            s1 += data[o + 3] * x0 + data[o + 4] * x1 + data[o + 5] * x2
+            s2 += data[o + 6] * x0 + data[o + 7] * x1 + data[o + 8] * x2
+            if j != 3 * i:
+                y[j] += data[o] * u0 + data[o + 3] * u1 + data[o + 6] * u2
+                y[j + 1] += data[o + 1] * u0 + data[o + 4] * u1 + data[o + 7] * u2
+                y[j + 2] += data[o + 2] * u0 + data[o + 5] * u1 + data[o + 8] * u2
+        y[3 * i] += s0
+        y[3 * i + 1] += s1
+        y[3 * i + 2] += s2
 
-    # The coarsest level is solved by sparse LU, not pyamg's default dense pseudo-inverse:
-    # coarsening stalled at 2442 unknowns on the knuckle, whose SVD took 10 s of a 15 s
-    # solve (the LU: well under 1 s; same energies to 1e-14).
-    return pyamg.smoothed_aggregation_solver(a1.tobsr(blocksize=(3, 3)),
-                                             B=rigid_body_modes(points1), max_coarse=500,
-                                             coarse_solver="splu")
+
+class SymmetricBlocks:
+    """A symmetric matrix held as its 3 × 3 blocks on and above the block diagonal (a BSR
+    matrix from ``stiffness_matrix(..., upper=True)``, sorted rows, the diagonal block
+    first). ``@`` reads half the memory of the full BSR matrix: on the 90,575-tet
+    cantilever (P2, 489k unknowns, 18.5M stored blocks of 35.5M) 15 ms against scipy's
+    32 ms for the full matrix (CPU, load 4)."""
+
+    def __init__(self, upper: Any) -> None:
+        self.shape = upper.shape
+        self.indptr = np.ascontiguousarray(upper.indptr, np.int64)
+        self.indices = np.ascontiguousarray(upper.indices, np.int32)
+        self.data = np.ascontiguousarray(upper.data, np.float64).reshape(-1)
+        n = len(self.indptr) - 1
+        if n and not np.array_equal(self.indices[self.indptr[:-1]], np.arange(n)):
+            raise ValueError("every row must start with its diagonal block")
+
+    def __matmul__(self, x: np.ndarray) -> np.ndarray:
+        y = np.empty_like(x)
+        _symmetric_matvec(self.indptr, self.indices, self.data, x, y)
+        return y
+
+    def diagonal_blocks(self) -> np.ndarray:
+        return self.data.reshape(-1, 3, 3)[self.indptr[:-1]]
+
+    def full(self) -> Any:
+        """The whole matrix (CSR): upper + its transpose − the block diagonal."""
+        from scipy.sparse import block_diag, bsr_matrix
+
+        u = bsr_matrix((self.data.reshape(-1, 3, 3), self.indices, self.indptr),
+                       shape=self.shape).tocsr()
+        return (u + u.T - block_diag(list(self.diagonal_blocks()), format="csr")).tocsr()
+
+
+class _VCycle:
+    """One V-cycle of pyamg's smoothed-aggregation hierarchy (six rigid-body modes as the
+    near-null space), applied by hand: one symmetric Gauss-Seidel sweep on CSR before and
+    after each coarse correction, the coarsest level by sparse LU.
+
+    pyamg's own cycle (``aspreconditioner``) smooths BSR levels by block Gauss-Seidel,
+    which measured 52 ms a forward sweep on the 77k-unknown P1 level of the 90,575-tet
+    cantilever against 2.7 ms for the point sweep on CSR, and checks residual norms it
+    does not need: 80-95 ms a cycle against 27 ms, the same P2 iteration counts (50).
+    The prolongation is smoothed with 'local' weighting (a row-sum bound of the spectral
+    radius instead of pyamg's Arnoldi estimate: set-up 2.2 -> 0.9 s, 74 -> 75 iterations
+    to 1e-11); the rigid-body modes are not relaxed first (``improve_candidates``: four
+    block Gauss-Seidel sweeps, the same 50 iterations without). The coarsest LU is made
+    here (a singular one raises RuntimeError), not pyamg's dense pseudo-inverse:
+    coarsening stalled at 2442 unknowns on the knuckle, whose SVD took 10 s of a 15 s
+    solve.
+    """
+
+    def __init__(self, a1: Any, points1: np.ndarray) -> None:
+        import pyamg
+        from pyamg.relaxation.relaxation import gauss_seidel
+        from scipy.sparse.linalg import splu
+
+        ml = pyamg.smoothed_aggregation_solver(
+            a1.tobsr(blocksize=(3, 3)), B=rigid_body_modes(points1), max_coarse=500,
+            smooth=("jacobi", {"omega": 4.0 / 3.0, "weighting": "local"}),
+            improve_candidates=None,
+            coarse_solver="splu")  # not used: the coarsest level is factorised below
+        self.levels = [(lv.A.tocsr(), lv.P.tocsr(), lv.R.tocsr()) for lv in ml.levels[:-1]]
+        self.coarse = splu(ml.levels[-1].A.tocsc())
+        self._smooth = gauss_seidel
+        self.a = self.levels[0][0] if self.levels else ml.levels[-1].A.tocsr()
+
+    def __call__(self, b: np.ndarray, level: int = 0) -> np.ndarray:
+        if level == len(self.levels):
+            return self.coarse.solve(b)
+        a, p, r = self.levels[level]
+        x = np.zeros_like(b)
+        self._smooth(a, x, b, iterations=1, sweep="symmetric")
+        x += p @ self(r @ (b - a @ x), level + 1)
+        self._smooth(a, x, b, iterations=1, sweep="symmetric")
+        return x
+
+
+def _hierarchy(a1: Any, points1: np.ndarray) -> _VCycle:
+    return _VCycle(a1, points1)
 
 
 def _cg(a: Any, b: np.ndarray, precondition: Any) -> tuple[np.ndarray, int]:
@@ -120,10 +218,8 @@ def solve_linear(a1: Any, rhs: list[np.ndarray], points1: np.ndarray
     if a1.shape[0] <= STIFFNESS_DIRECT_MAX_DOFS:
         return _direct(a1, rhs), {"method": "superlu", "seconds": time.perf_counter() - t0}
     try:
-        ml = _hierarchy(a1, points1)
-        v_cycle = ml.aspreconditioner(cycle="V")
-        a = ml.levels[0].A
-        out = [_cg(a, b, v_cycle) for b in rhs]
+        v_cycle = _hierarchy(a1, points1)
+        out = [_cg(v_cycle.a, b, v_cycle) for b in rhs]
         return [x for x, _ in out], {"method": "pyamg-sa-cg",
                                      "iterations": [k for _, k in out],
                                      "seconds": time.perf_counter() - t0}
@@ -133,23 +229,24 @@ def solve_linear(a1: Any, rhs: list[np.ndarray], points1: np.ndarray
                     "seconds": time.perf_counter() - t0}
 
 
-def _block_diagonal_inverse(a: Any) -> Any:
+def _block_diagonal_inverse(a: SymmetricBlocks) -> Any:
     from scipy.sparse import bsr_matrix
 
-    a = a.tobsr(blocksize=(3, 3))
     n = a.shape[0] // 3
-    rows = np.repeat(np.arange(n), np.diff(a.indptr))
-    on = a.indices == rows
-    diag = np.zeros((n, 3, 3))
-    diag[rows[on]] = a.data[on]
-    return bsr_matrix((np.linalg.inv(diag), np.arange(n), np.arange(n + 1)), shape=a.shape)
+    return bsr_matrix((np.linalg.inv(a.diagonal_blocks()), np.arange(n), np.arange(n + 1)),
+                      shape=a.shape)
 
 
-def _jacobi_weight(a: Any, d_inv: Any) -> float:
-    """4 / (3 ρ(D⁻¹A)), ρ by 15 power steps (the usual damping of Jacobi smoothing)."""
+#: power steps of the Jacobi weight's spectral radius (15 and 5 gave the same P2
+#: iteration count on the 90k-tet cantilever, 49 and 48)
+_POWER_STEPS = 8
+
+
+def _jacobi_weight(a: SymmetricBlocks, d_inv: Any) -> float:
+    """4 / (3 ρ(D⁻¹A)), ρ by power steps (the usual damping of Jacobi smoothing)."""
     v = np.random.default_rng(0).random(a.shape[0])
     rho = 1.0
-    for _ in range(15):
+    for _ in range(_POWER_STEPS):
         w = d_inv @ (a @ v)
         rho = float(np.linalg.norm(w) / np.linalg.norm(v))
         v = w / np.linalg.norm(w)
@@ -158,16 +255,18 @@ def _jacobi_weight(a: Any, d_inv: Any) -> float:
 
 def solve_quadratic(a2: Any, a1: Any, p: Any, rhs: list[np.ndarray], points1: np.ndarray
                     ) -> tuple[list[np.ndarray], dict[str, Any]]:
-    """Solutions of the P2 system ``a2`` for each rhs; ``a1`` is the P1 system on the same
-    corners (nodes at ``points1``), ``p`` interpolates corner displacements to every node
-    (``a1 = pᵀ a2 p``)."""
+    """Solutions of the P2 system for each rhs: ``a2`` its blocks on and above the block
+    diagonal (``stiffness_matrix(..., upper=True)``); ``a1`` the whole P1 system on the
+    same corners (nodes at ``points1``), ``p`` interpolates corner displacements to every
+    node (``a1 = pᵀ a2 p``)."""
     t0 = time.perf_counter()
+    a2 = SymmetricBlocks(a2)
     if a2.shape[0] <= STIFFNESS_DIRECT_MAX_DOFS:
-        return _direct(a2, rhs), {"method": "superlu", "seconds": time.perf_counter() - t0}
-    a2 = a2.tobsr(blocksize=(3, 3))
+        return _direct(a2.full(), rhs), {"method": "superlu",
+                                         "seconds": time.perf_counter() - t0}
     r = p.T.tocsr()
     try:
-        coarse = _hierarchy(a1, points1).aspreconditioner(cycle="V")
+        coarse = _hierarchy(a1, points1)
     except RuntimeError:
         coarse = None  # the coarse factorisation found the linear problem singular
     if coarse is not None:
@@ -189,6 +288,6 @@ def solve_quadratic(a2: Any, a1: Any, p: Any, rhs: list[np.ndarray], points1: np
                 "seconds": time.perf_counter() - t0}
         except SolveFailed:
             pass
-    xs = _direct(a2, rhs)
+    xs = _direct(a2.full(), rhs)
     return xs, {"method": "superlu (two-level-cg did not converge)",
                 "seconds": time.perf_counter() - t0}

@@ -113,7 +113,7 @@ def static_analysis(nodes: np.ndarray, tets: np.ndarray, load_case: LoadCase, *,
               for w, ls in zip(weights, load_case.load_sets, strict=True)]
     mat = load_case.material
     t1 = time.perf_counter()
-    a = stiffness_matrix(space, mat.E_MPa, mat.nu, keep=free)
+    a = stiffness_matrix(space, mat.E_MPa, mat.nu, keep=free, upper=order == 2)
     # P2: the P1 system on the same corners is the solver's coarse level
     a1 = stiffness_matrix(tet_space(nodes, tets, 1), mat.E_MPa, mat.nu, keep=~fixed) \
         if order == 2 else None

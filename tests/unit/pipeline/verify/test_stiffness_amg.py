@@ -9,7 +9,7 @@ import pytest
 from test_stiffness_beam import beam_mesh, cantilever_case
 
 import pipeline.verify.solver as solver
-from pipeline.tolerances import STIFFNESS_DIRECT_MAX_DOFS
+from pipeline.tolerances import STIFFNESS_DIRECT_MAX_DOFS, STIFFNESS_ENERGY_RTOL
 from pipeline.verify.stiffness import static_analysis
 
 #: (cells, order): 4,000 P2 nodes / 11,700 P1 nodes, both past the direct solver's limit
@@ -37,9 +37,9 @@ def test_the_iterative_solve_gives_the_direct_energies(order, direct) -> None:
     method = result.report["solver"]["method"]
     assert method.startswith("two-level-cg" if order == 2 else "pyamg-sa-cg"), method
     assert direct.report["solver"]["method"] == "superlu"
-    # CG to a 1e-6 residual: the energy (quadratic in the error) agrees far closer
+    # CG stops when its estimate of the energy's relative error is below the tolerance
     assert result.total_strain_energy_J == pytest.approx(direct.total_strain_energy_J,
-                                                         rel=1e-8)
+                                                         rel=STIFFNESS_ENERGY_RTOL)
 
 
 def test_a_failing_coarse_factorisation_falls_back_to_the_direct_solve(
