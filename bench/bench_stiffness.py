@@ -44,6 +44,7 @@ SPEED_BEGIN, SPEED_END = "<!-- bench:stiffness-speed -->", "<!-- /bench:stiffnes
 def _side(st: dict, name: str) -> dict:
     s = st.get(name) or {}
     return {"tets": (s.get("mesh") or {}).get("n_tets"),
+            "tet_mm": (s.get("mesh") or {}).get("element_size_mm"),
             "error_pct": s.get("discretisation_error_pct"),
             "assembly_s": s.get("assembly_seconds"),
             "solve_s": (s.get("solver") or {}).get("seconds"),
@@ -61,6 +62,7 @@ def _stiffness_row(report: dict) -> dict:
             "volume_ratio": st.get("volume_ratio"),
             "proposal": _side(st, "proposal"), "reconstruction": _side(st, "reconstruction"),
             "reused": (st.get("proposal") or {}).get("reused"),
+            "asked_mm": (st.get("like_with_like") or {}).get("element_size_mm"),
             "verify_s": verify.get("seconds"), "verify_steps": verify.get("steps", {}),
             "min_sicn": (report.get("mesh_quality") or {}).get("min_sicn")}
 
@@ -115,15 +117,24 @@ def _fmt(value: float | None, spec: str) -> str:
     return "" if value is None else format(value, spec)
 
 
+def _sizes(f: dict, a: dict) -> str:
+    """The tet size both analyses were asked for, and each mesh's mean tet edge."""
+    asked = (f.get("asked_mm") or {}).get("reconstruction")
+    means = [f["proposal"].get("tet_mm"), f["reconstruction"].get("tet_mm"),
+             (a.get("reconstruction") or {}).get("tet_mm")]
+    return f"{_fmt(asked, '.2f')}; " + " / ".join(_fmt(m, ".2f") for m in means)
+
+
 def _table(rows: list[dict]) -> str:
     head = ("| case | faceted ratio | proposal / faceted tets | errors % (prop., fac.) "
             "| auto strategy | auto ratio | auto tets | auto error % | differs "
             "| verify s first job (proposal mesh + solve, recon.) | verify s auto "
-            "variant | min SICN (faceted, auto) | load after |\n|" + "---|" * 13 + "\n")
+            "variant | min SICN (faceted, auto) | tet mm asked; mean prop. / fac. / auto "
+            "| load after |\n|" + "---|" * 14 + "\n")
     lines = []
     for row in rows:
         if "error" in row:
-            lines.append(f"| {row['case']} | error: {row['error'][:300]!r} |" + " |" * 10
+            lines.append(f"| {row['case']} | error: {row['error'][:300]!r} |" + " |" * 11
                          + f" {_fmt(row.get('load_after'), '.1f')} |")
             continue
         f = row["faceted"]
@@ -142,7 +153,7 @@ def _table(rows: list[dict]) -> str:
             f"| {_fmt(f.get('verify_s'), '.1f')} ({proposal_s:.1f} + {recon_s:.1f}) "
             f"| {_fmt(a.get('verify_s'), '.1f')}{'' if a.get('reused') else ' (not reused)'} "
             f"| {_fmt(f.get('min_sicn'), '.3f')}, {_fmt(a.get('min_sicn'), '.3f')} "
-            f"| {_fmt(row.get('load_after'), '.1f')} |")
+            f"| {_sizes(f, a)} | {_fmt(row.get('load_after'), '.1f')} |")
     return "\n".join([head.rstrip("\n"), *lines]) + "\n"
 
 

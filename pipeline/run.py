@@ -622,10 +622,12 @@ def compile_kernels() -> float:
     collapse_short_edges(mesh, 0.5 * float(mesh.edge_lengths.max()), sharp_deg=60.0,
                          max_turn_deg=30.0)
     from pipeline.verify.elasticity import element_energies, stiffness_matrix, tet_space
+    from pipeline.verify.solver import SymmetricBlocks
 
-    # the stiffness check's element kernels (P1 and P2) on one tet
+    # the stiffness check's element kernels (P1 and P2) on one tet, its P2 product
     for order in (1, 2):
         space = tet_space(np.eye(4, 3)[[3, 0, 1, 2]], np.array([[0, 1, 2, 3]]), order)
         stiffness_matrix(space, 1.0, 0.3)
         element_energies(space, 1.0, 0.3, np.zeros((space.n_nodes, 3)))
+    _ = SymmetricBlocks(stiffness_matrix(space, 1.0, 0.3, upper=True)) @ np.zeros(30)
     return time.perf_counter() - started
