@@ -4,13 +4,13 @@ FastAPI's router.
 Polling the job JSON is most of an API's requests (a TO solver polls every job once a
 second). Through FastAPI's routing, dependency resolution, response classes and
 exception middleware, its framework part cost more than the key check, the row and the
-JSON together (callgrind, docs/benchmarks.md). :class:`StatusFastPath` is an ASGI
-middleware that answers exactly that request itself — the same body, ``ETag``,
-``Cache-Control`` and ``If-None-Match`` → 304 as the route in :mod:`app.routers.jobs`,
-and the same error bodies, by passing what it raises to the app's own exception
-handlers — and hands every other request to the app unchanged. The route stays for
-the OpenAPI document and for requests the fast path does not take (HEAD, a
-``root_path``).
+JSON together (callgrind, docs/benchmarks.md). :func:`answer_status_poll`, called
+by the app before FastAPI sees the request (:class:`app.main.To2cadApi`), answers
+exactly that request itself — the same body, ``ETag``, ``Cache-Control`` and
+``If-None-Match`` → 304 as the route in :mod:`app.routers.jobs`, and the same error
+bodies, by passing what it raises to the app's own exception handlers; every other
+request goes to FastAPI unchanged. The route stays for the OpenAPI document and for
+requests the fast path does not take (HEAD, a ``root_path``).
 """
 
 from __future__ import annotations
@@ -20,13 +20,13 @@ from typing import Any
 
 import anyio.to_thread
 from starlette.requests import Request
-from starlette.types import ASGIApp, Receive, Scope, Send
+from starlette.types import Receive, Scope, Send
 
 from app.auth import identify, presented_key
 from app.deps import load_job
 from app.schemas import job_out
 
-__all__ = ["StatusFastPath", "job_body", "not_modified", "status_headers"]
+__all__ = ["answer_status_poll", "job_body", "not_modified", "status_headers"]
 
 _PREFIX = "/v1/jobs/"
 
@@ -61,22 +61,19 @@ def not_modified(etag: str, if_none_match: str | None) -> bool:
     return if_none_match.strip() == "*" or etag in if_none_match
 
 
-class StatusFastPath:
-    """ASGI middleware: ``GET /v1/jobs/{id}`` answered directly, the rest passed on."""
-
-    def __init__(self, app: ASGIApp) -> None:
-        self.app = app
-
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if not _is_status_poll(scope):
-            await self.app(scope, receive, send)
-            return
-        request = Request(scope, receive)
-        try:
-            await _answer(request, send)
-        except Exception as exc:  # noqa: BLE001 - answered by the app's own handlers
-            response = await _handled(request, exc)
-            await response(scope, receive, send)
+async def answer_status_poll(app: Any, scope: Scope, receive: Receive, send: Send) -> bool:
+    """Answer ``scope`` if it is a status poll (True), else leave it (False). ``app``: the
+    FastAPI app whose state, settings and exception handlers the answer uses."""
+    if not _is_status_poll(scope):
+        return False
+    scope["app"] = app
+    request = Request(scope, receive)
+    try:
+        await _answer(request, send)
+    except Exception as exc:  # noqa: BLE001 - answered by the app's own handlers
+        response = await _handled(request, exc)
+        await response(scope, receive, send)
+    return True
 
 
 def _is_status_poll(scope: Scope) -> bool:

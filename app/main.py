@@ -6,9 +6,10 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
+from starlette.types import Receive, Scope, Send
 
 from app.errors import install_error_handlers
-from app.fastpath import StatusFastPath
+from app.fastpath import answer_status_poll
 from app.openapi import install_openapi
 from app.routers import artifacts, docs, events, health, jobs, metrics, web
 from app.staging import UploadStaging
@@ -20,6 +21,15 @@ from jobs.queue import make_celery
 from jobs.runtime import open_runtime
 from jobs.settings import Settings, get_settings
 from jobs.watchdog import Watchdog
+
+
+class To2cadApi(FastAPI):
+    """FastAPI with the status poll answered before the framework's middleware stack
+    (:mod:`app.fastpath`: the same answers at a fraction of the CPU)."""
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if not await answer_status_poll(self, scope, receive, send):
+            await super().__call__(scope, receive, send)
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -46,12 +56,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         staging.close()
         app.state.runtime.ledger.engine.dispose()
 
-    app = FastAPI(title="to2cad", version="0.1.0", lifespan=lifespan,
+    app = To2cadApi(title="to2cad", version="0.1.0", lifespan=lifespan,
                   summary="Topology-optimisation STL to STEP, GLB and FEA meshes.",
                   docs_url=None, redoc_url=None)  # app.routers.docs serves both offline
     install_error_handlers(app)
     install_openapi(app)
-    app.add_middleware(StatusFastPath)
     for module in (jobs, artifacts, events, health, metrics, web, docs):
         app.include_router(module.router)
     return app

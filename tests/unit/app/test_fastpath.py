@@ -1,7 +1,7 @@
-"""The status poll's fast path (app/fastpath.py): ``GET /v1/jobs/{id}`` is answered in
-front of FastAPI's router, and every answer — 200, 304, each error — is the one the
-route gives (checked against the same app without the fast path); a key is counted
-once per poll."""
+"""The status poll's fast path (app/fastpath.py): ``GET /v1/jobs/{id}`` is answered
+before FastAPI's middleware and router, and every answer — 200, 304, each error — is the
+one the route gives (checked against the same app called as plain FastAPI); a key is
+counted once per poll."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from fastapi import FastAPI
 from starlette.middleware import Middleware
 from starlette.types import ASGIApp, Receive, Scope, Send
 
-from app.fastpath import StatusFastPath
 from app.main import create_app
 from jobs.db import make_engine
 from jobs.keys import KeyStore
@@ -42,10 +42,12 @@ class _Seen:
 @contextmanager
 def _client(settings: Settings, *, fast: bool) -> Iterator[TestClient]:
     app = create_app(settings)
-    if not fast:
-        app.user_middleware = [m for m in app.user_middleware if m.cls is not StatusFastPath]
     app.user_middleware.append(Middleware(_Seen))
-    with TestClient(app) as client:
+
+    async def framework_only(scope: Scope, receive: Receive, send: Send) -> None:
+        await FastAPI.__call__(app, scope, receive, send)
+
+    with TestClient(app if fast else framework_only) as client:
         yield client
 
 
