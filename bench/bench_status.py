@@ -9,9 +9,11 @@ it counts without refusing). No worker runs: the jobs stay queued.
 * CPU per GET: user + system CPU of the API process over ``--gets`` GETs on one
   keep-alive connection (after 200 for warm-up), and the same for ``GET /healthz``
   (the server stack alone) for reference.
-* Pollers: ``--pollers`` clients (asyncio, a connection each) GET one of 20 jobs once
-  a second for ``--seconds``, starting spread over the first second; latency of every
-  answer, and every non-200 answer or exception counted as an error.
+* Pollers: ``--pollers`` clients (asyncio streams, a keep-alive connection each, a
+  minimal HTTP/1.1 client so that the client's own CPU stays small beside the API's)
+  GET one of 20 jobs once a second for ``--seconds``, starting spread over the first
+  second; latency of every answer, and every non-200 answer or exception counted as an
+  error.
 
 * ``--callgrind``: instead, the API runs under ``valgrind --tool=callgrind
   --instr-atstart=no``; instructions are counted over ``--callgrind-gets`` keep-alive
@@ -74,17 +76,51 @@ def cpu_per_get(api: LiveApi, path: str, headers: dict[str, str], n: int) -> flo
         return (api.cpu_s() - before) / n * 1000
 
 
-async def _poller(client: httpx.AsyncClient, path: str, end: float, latencies: list[float],
+class _Connection:
+    """One keep-alive HTTP/1.1 connection of a poller: a GET is one write and a read of
+    the head and the Content-Length body (httpx's client cost more CPU per request than
+    the API's answer, on the same 2 cores)."""
+
+    def __init__(self, host: str, port: int, headers: dict[str, str]) -> None:
+        self.host, self.port = host, port
+        self.extra = "".join(f"{k}: {v}\r\n" for k, v in headers.items())
+        self.reader: asyncio.StreamReader | None = None
+        self.writer: asyncio.StreamWriter | None = None
+
+    async def get(self, path: str) -> int:
+        if self.writer is None:
+            self.reader, self.writer = await asyncio.open_connection(self.host, self.port)
+        assert self.reader is not None
+        self.writer.write(f"GET {path} HTTP/1.1\r\nHost: {self.host}:{self.port}\r\n"
+                          f"{self.extra}\r\n".encode())
+        head = (await self.reader.readuntil(b"\r\n\r\n")).decode("latin-1")
+        status = int(head.split(" ", 2)[1])
+        length = 0
+        for line in head.split("\r\n")[1:]:
+            name, _, value = line.partition(":")
+            if name.strip().lower() == "content-length":
+                length = int(value)
+        await self.reader.readexactly(length)
+        return status
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+
+async def _poller(connection: _Connection, path: str, end: float, latencies: list[float],
                   errors: list[str]) -> None:
     await asyncio.sleep(random.random())
     while time.monotonic() < end:
         started = time.monotonic()
         try:
-            response = await client.get(path)
-            if response.status_code != 200:
-                errors.append(str(response.status_code))
-        except httpx.HTTPError as exc:
+            status = await asyncio.wait_for(connection.get(path), timeout=30)
+            if status != 200:
+                errors.append(str(status))
+        except (TimeoutError, OSError, asyncio.IncompleteReadError) as exc:
             errors.append(type(exc).__name__)
+            connection.close()
+            connection.writer = None
         latencies.append(time.monotonic() - started)
         await asyncio.sleep(max(0.0, 1.0 - (time.monotonic() - started)))
 
@@ -93,12 +129,15 @@ async def _poll(base_url: str, headers: dict[str, str], job_ids: list[str], poll
                 seconds: float) -> tuple[list[float], list[str]]:
     latencies: list[float] = []
     errors: list[str] = []
-    limits = httpx.Limits(max_connections=pollers, max_keepalive_connections=pollers)
-    async with httpx.AsyncClient(base_url=base_url, headers=headers, limits=limits,
-                                 timeout=30) as client:
-        end = time.monotonic() + seconds
-        await asyncio.gather(*(_poller(client, f"/v1/jobs/{job_ids[i % len(job_ids)]}", end,
-                                       latencies, errors) for i in range(pollers)))
+    host, port = base_url.removeprefix("http://").split(":")
+    connections = [_Connection(host, int(port), headers) for _ in range(pollers)]
+    end = time.monotonic() + seconds
+    try:
+        await asyncio.gather(*(_poller(c, f"/v1/jobs/{job_ids[i % len(job_ids)]}", end,
+                                       latencies, errors) for i, c in enumerate(connections)))
+    finally:
+        for c in connections:
+            c.close()
     return latencies, errors
 
 
