@@ -34,6 +34,12 @@ PREPARE_VOLUME_WARN_FRACTION: float = 0.01
 #: The faceted build merges vertices closer than this (mm) first: OCC makes no edge
 #: between two vertices within its confusion distance (1e-7 mm).
 FACETED_WELD_TOLERANCE_MM: float = 1e-6
+#: ``auto`` tries faceted first when the prepared mesh has at most this many planar
+#: regions: a polyhedron's faceted solid is its exact geometry with as many faces, which
+#: no other strategy beats (the 4-triangle tetrahedron spent 45 CPU-s in polygonal).
+AUTO_FACETED_FIRST_MAX_REGIONS: int = 20
+#: Neighbouring triangles whose normals turn by at most this (degrees) are one region.
+AUTO_FACETED_FIRST_TURN_DEG: float = 0.01
 #: Sewing tolerance (mm) for BRepBuilderAPI_Sewing when the direct build fails.
 SEWING_TOLERANCE_MM: float = 1e-4
 #: Linear tolerance (mm) for ShapeUpgrade_UnifySameDomain (coplanar face merge).

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.core import meshkernels as kernels
-from pipeline.core.mesh import Mesh
+from pipeline.core.mesh import Mesh, triangle_normals
 from pipeline.core.unique import unique_int_rows
 
 __all__ = [
@@ -25,6 +25,7 @@ __all__ = [
     "mesh_shells",
     "split_bodies",
     "point_in_closed_mesh",
+    "planar_regions",
 ]
 
 
@@ -307,3 +308,25 @@ def point_in_closed_mesh(point: np.ndarray, triangles: np.ndarray) -> bool:
                               corners, kernels.frozen(ids.reshape(-1, 3), np.int64),
                               kernels.frozen(ids[:len(ids) // 3], np.int64))
     return bool(hits[0])
+
+
+def planar_regions(mesh: Mesh, *, max_turn_deg: float) -> int:
+    """How many planar regions ``mesh`` has: groups of faces joined across edges where
+    the normal turns by at most ``max_turn_deg`` (a polyhedron's faces; on a tessellated
+    curved surface, every facet)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = mesh.n_faces
+    if n == 0:
+        return 0
+    normals = triangle_normals(mesh.triangles)
+    edges = np.sort(mesh.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    owner = np.repeat(np.arange(n), 3)
+    order = np.lexsort((edges[:, 1], edges[:, 0]))
+    edges, owner = edges[order], owner[order]
+    shared = np.all(edges[1:] == edges[:-1], axis=1)
+    a, b = owner[:-1][shared], owner[1:][shared]
+    flat = np.einsum("ij,ij->i", normals[a], normals[b]) >= np.cos(np.radians(max_turn_deg))
+    graph = coo_matrix((np.ones(int(flat.sum())), (a[flat], b[flat])), shape=(n, n))
+    return int(connected_components(graph, directed=False)[0])

@@ -5,8 +5,9 @@ it builds one or more candidate solids, has each judged (ideal geometry applied,
 STEP written and re-read, gates evaluated; see :mod:`pipeline.reconstruct.gates`) and
 returns the candidate it stands by plus its own report (variants tried, face
 counts, retries). ``auto`` tries the implemented strategies in
-``AUTO_ORDER``; the first whose result passes every gate wins, and every
-attempt is recorded with its gates and time.
+``AUTO_ORDER`` (faceted first for a polyhedron of few planar faces: its faceted solid is
+exact); the first whose result passes every gate wins, and every attempt is recorded
+with its gates and time.
 
 Strategies live in their own modules (contract: :mod:`pipeline.reconstruct.contract`;
 ``analytical/``, ``polygonal/``, ``faceted``) and are listed in ``STRATEGIES``.
@@ -19,6 +20,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from pipeline.core.mesh import Mesh
+from pipeline.core.topology import planar_regions
 from pipeline.errors import PipelineError, ReconstructionFailed
 from pipeline.kernels.occ import ShapeCheck
 from pipeline.params import Strategy
@@ -29,6 +31,7 @@ from pipeline.reconstruct.faceted import faceted
 from pipeline.reconstruct.gates import Judge
 from pipeline.reconstruct.polygonal.build import polygonal
 from pipeline.reconstruct.polygonal.quadmesh import QuadLayout
+from pipeline.tolerances import AUTO_FACETED_FIRST_MAX_REGIONS, AUTO_FACETED_FIRST_TURN_DEG
 
 __all__ = ["Reconstruction", "ReconstructInputs", "reconstruct",
            "STRATEGIES", "AUTO_ORDER"]
@@ -64,10 +67,8 @@ def reconstruct(inputs: ReconstructInputs, *,
     ------
     ReconstructionFailed  if no strategy passes; the message lists the failed gates.
     """
-    params = inputs.params
     progress = guard(on_step)
-    order = [s for s in AUTO_ORDER if s in STRATEGIES] if params.strategy == Strategy.AUTO \
-        else [params.strategy]
+    order, why = _order(inputs)
     judge = Judge(inputs.reference, len(inputs.bodies), ideal=inputs.ideal,
                   product_name="to2cad_part")
     attempts: list[dict[str, Any]] = []
@@ -100,10 +101,25 @@ def reconstruct(inputs: ReconstructInputs, *,
             full = dict(result.details, n_faces=judged.check.n_faces,
                         step_bytes=len(judged.step), gates=judged.gates_as_dicts(),
                         face_groups=judged.face_names, attempts=attempts, chosen=strategy.value,
-                        warnings=[*result.warnings, *judged.warnings])
+                        warnings=[*result.warnings, *judged.warnings],
+                        **({"order_reason": why} if why else {}))
             return Reconstruction(strategy, judged.step, judged.check, judged.surface,
                                   judged.distance, full, result.quad_layout)
     raise ReconstructionFailed(_failure_sentence(attempts))
+
+
+def _order(inputs: ReconstructInputs) -> tuple[list[Strategy], str | None]:
+    """The strategies to try, and why ``auto`` changed ``AUTO_ORDER`` (None if not)."""
+    if inputs.params.strategy != Strategy.AUTO:
+        return [inputs.params.strategy], None
+    order = [s for s in AUTO_ORDER if s in STRATEGIES]
+    n_regions = planar_regions(inputs.mesh, max_turn_deg=AUTO_FACETED_FIRST_TURN_DEG)
+    if n_regions > AUTO_FACETED_FIRST_MAX_REGIONS:
+        return order, None
+    order.remove(Strategy.FACETED)
+    return [Strategy.FACETED, *order], (
+        f"faceted first: the input is a polyhedron of {n_regions} planar faces, whose "
+        "faceted solid is exact")
 
 
 def _share(progress: ProgressFn, k: int, n: int, strategy: Strategy) -> ProgressFn:

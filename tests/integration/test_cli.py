@@ -115,35 +115,44 @@ def test_other_failure_exit_1(tmp_path: Path) -> None:
     assert "cannot write outputs" in proc.stderr and "Traceback" not in proc.stderr
 
 
-def test_tetrahedron_ends_within_a_minute(tmp_path: Path) -> None:
-    # Issue 17 (F5): this 284-byte input hung `auto` at "reconstruct: analytical build
-    # sheet" for more than 13 minutes; now about 20 s of CPU (polygonal wins). The
-    # minute is CPU time (the process and its gmsh children): on 2 cores shared with
-    # other runs the wall time was twice that.
+def _timed_run(tmp_path: Path, *args: str) -> tuple[subprocess.CompletedProcess[str], float,
+                                                     float]:
+    """``_run`` and the (CPU, wall) seconds it took (the process and its children)."""
     import resource
     import time
 
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    proc = _run(tmp_path, *args)
+    wall_s = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return proc, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime), wall_s
+
+
+@pytest.mark.parametrize("strategy", ["auto", "analytical"])
+def test_tetrahedron_ends_within_a_minute(tmp_path: Path, strategy: str) -> None:
+    # Issue 17 (F5): this 284-byte input hung `auto` at "reconstruct: analytical build
+    # sheet" for more than 13 minutes. `auto` now builds it faceted at once (a polyhedron
+    # of 4 planar faces: its faceted solid is exact; polygonal had spent 45 CPU-s on it),
+    # so the analytical strategy that hung is run on its own too. The minute is CPU time
+    # (the process and its gmsh children), not wall time: that is the machine's load.
     model = tmp_path / "tet.stl"
     model.write_bytes(tetrahedron_stl())
     assert model.stat().st_size == 284
     out = tmp_path / "out"
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t0 = time.perf_counter()
-    proc = _run(tmp_path, str(model), "--out", str(out), "-q")
-    wall_s = time.perf_counter() - t0
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    cpu_s = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    proc, cpu_s, wall_s = _timed_run(tmp_path, str(model), "--out", str(out), "-q",
+                                     "--strategy", strategy)
     assert proc.returncode in (0, 1), proc.stderr[-3000:]  # succeeded, or failed cleanly
-    # CPU, not wall time: the wall time is the machine's load (160 s at load 8 for 70 s CPU)
+    assert "Traceback" not in proc.stderr
     assert cpu_s < 60.0, f"the tetrahedron took {cpu_s:.0f} s CPU, {wall_s:.0f} s wall"
-    if proc.returncode == 0:
+    if strategy == "auto":
+        assert proc.returncode == 0, proc.stderr[-3000:]
         report = json.loads((out / "report.json").read_text())
-        assert report["valid_solid"] is True
-        assert "analytical" in [a["strategy"] for a in report["attempts"]]
-    else:
-        assert "Traceback" not in proc.stderr
-    TIMINGS.append(f"CLI reconstruct of the 284-byte tetrahedron: {wall_s:.1f} s wall, "
-                   f"{cpu_s:.1f} s CPU, exit {proc.returncode}")
+        assert report["valid_solid"] is True and report["n_faces"] == 4
+        assert [a["strategy"] for a in report["attempts"]] == ["faceted"]
+        assert abs(report["volume_deviation_pct"]) < 1e-6
+    TIMINGS.append(f"CLI reconstruct ({strategy}) of the 284-byte tetrahedron: {wall_s:.1f} s "
+                   f"wall, {cpu_s:.1f} s CPU, exit {proc.returncode}")
 
 
 def test_stage_that_stops_reporting_ends_the_cli_with_exit_1(tmp_path: Path) -> None:

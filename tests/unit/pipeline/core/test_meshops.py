@@ -113,3 +113,18 @@ def test_self_intersecting_faces_ignores_coplanar_neighbours_that_do_not_overlap
     # an upright triangle through the first one's middle does cross it
     upright = np.vstack([top[:3], [[48.5, 17.0, 5.0], [49.5, 17.0, 5.0], [49.0, 17.0, 7.0]]])
     assert self_intersecting_faces(Mesh(upright, np.array([[0, 1, 2], [3, 4, 5]]))) == 2
+
+
+def test_planar_regions_of_a_polyhedron_and_a_tessellated_cylinder():
+    import trimesh
+
+    from pipeline.core.topology import planar_regions
+
+    assert planar_regions(Mesh(TETRA_V, TETRA_F), max_turn_deg=0.01) == 4
+    cube = trimesh.creation.box(extents=(2.0, 3.0, 4.0)).subdivide().subdivide()
+    assert planar_regions(Mesh(np.asarray(cube.vertices), np.asarray(cube.faces)),
+                          max_turn_deg=0.01) == 6
+    rod = trimesh.creation.cylinder(radius=1.0, height=5.0, sections=24)
+    rod_mesh = Mesh(np.asarray(rod.vertices), np.asarray(rod.faces))
+    assert planar_regions(rod_mesh, max_turn_deg=0.01) == 24 + 2  # each facet, two caps
+    assert planar_regions(rod_mesh, max_turn_deg=20.0) == 3  # 15 degrees between facets
