@@ -26,7 +26,7 @@ from OCP.TopoDS import TopoDS_Compound, TopoDS_Face
 
 from pipeline.kernels.occ import Shape, shape_faces
 
-__all__ = ["PairVerdict", "first_crossing_pair", "check_cost"]
+__all__ = ["PairVerdict", "first_crossing_pair", "confirmed_crossing_pairs", "check_cost"]
 
 
 @dataclass(frozen=True)
@@ -50,25 +50,46 @@ def first_crossing_pair(shape: Shape, pairs: Sequence[tuple[int, int]], *, budge
     """The first of ``pairs`` (face indices in :func:`pipeline.kernels.occ.shape_faces`
     order) whose faces interfere by BOPAlgo; pairs whose :func:`check_cost` exceeds
     ``max_cost`` are passed over, and none is started after ``budget_s`` seconds."""
+    return confirmed_crossing_pairs(shape, pairs, budget_s=budget_s, max_cost=max_cost,
+                                    stop_at_first=True)[0]
+
+
+def confirmed_crossing_pairs(shape: Shape, pairs: Sequence[tuple[int, int]], *,
+                             budget_s: float, max_cost: float,
+                             stop_at_first: bool = False) -> list[PairVerdict]:
+    """One verdict per pair of ``pairs`` that BOPAlgo confirms (``crossing`` set, its
+    ``n_checked`` / ``n_refused`` / ``out_of_time`` counted up to it), then, unless
+    ``stop_at_first`` found one, a last verdict with ``crossing`` None that counts all
+    the pairs: the checks the in-place repair of crossing faces needs, all of them
+    within the same budget and cost limit as :func:`first_crossing_pair`."""
     faces = shape_faces(shape) if pairs else []
     builder = BRep_Builder()
     t0 = time.perf_counter()
+    out: list[PairVerdict] = []
     n_checked = n_refused = 0
     for k, (a, b) in enumerate(pairs):
         if time.perf_counter() - t0 > budget_s:
-            return PairVerdict(None, 0, n_checked, n_refused, len(pairs) - k)
+            return [*out, PairVerdict(None, 0, n_checked, n_refused, len(pairs) - k)]
         if check_cost(faces[a]) * check_cost(faces[b]) > max_cost:
             n_refused += 1
             continue
-        both = TopoDS_Compound()
-        builder.MakeCompound(both)
-        builder.Add(both, faces[a])
-        builder.Add(both, faces[b])
-        check = BRepAlgoAPI_Check(both, False, True)
         n_checked += 1
-        if not check.IsValid():
-            return PairVerdict((a, b), sum(1 for _ in check.Result()), n_checked, n_refused)
-    return PairVerdict(None, 0, n_checked, n_refused)
+        n_faults = _pair_faults(builder, faces[a], faces[b])
+        if n_faults:
+            out.append(PairVerdict((a, b), n_faults, n_checked, n_refused))
+            if stop_at_first:
+                return out
+    return [*out, PairVerdict(None, 0, n_checked, n_refused)]
+
+
+def _pair_faults(builder: BRep_Builder, a: TopoDS_Face, b: TopoDS_Face) -> int:
+    """BOPAlgo's self-interference faults of the compound of faces ``a`` and ``b``."""
+    both = TopoDS_Compound()
+    builder.MakeCompound(both)
+    builder.Add(both, a)
+    builder.Add(both, b)
+    check = BRepAlgoAPI_Check(both, False, True)
+    return 0 if check.IsValid() else sum(1 for _ in check.Result())
 
 
 def check_cost(face: TopoDS_Face) -> int:

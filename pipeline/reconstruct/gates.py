@@ -32,7 +32,7 @@ from pipeline.core.distance import two_sided_distance
 from pipeline.core.mesh import Mesh
 from pipeline.core.meshops import merge_vertices
 from pipeline.decompose.ideal import IdealGeometry, apply_ideal
-from pipeline.kernels.facecheck import first_crossing_pair
+from pipeline.kernels.facecheck import confirmed_crossing_pairs, first_crossing_pair
 from pipeline.kernels.gmsh import start_surface_mesh_check, surface_mesh_verdict
 from pipeline.kernels.occ import ShapeCheck, check_shape, read_step, tessellate_faces, write_step
 from pipeline.tolerances import (
@@ -46,7 +46,8 @@ from pipeline.tolerances import (
     TESSELLATION_DEFLECTION_FRACTION,
 )
 
-__all__ = ["Gate", "Judge", "Judged", "gate", "solid_ok", "face_crossing_gate"]
+__all__ = ["Gate", "Judge", "Judged", "gate", "solid_ok", "face_crossing_gate",
+           "CrossingFaults", "crossing_faults"]
 
 _EXPENSIVE = ("p95_pct_diag", "no_face_crossings", "gmsh_surface_mesh")
 
@@ -80,6 +81,8 @@ class Judged:
     gates : the :class:`Gate` verdicts, in a fixed order.
     seconds : time the judging took.
     face_names : faces per ideal-geometry name; warnings : primitives left out.
+    crossing_points : (n, 3) mm, where the faces of the suspect pairs of the crossing
+        gate cross (empty when it passed or was not evaluated): for an in-place repair.
     """
 
     step: bytes
@@ -91,6 +94,7 @@ class Judged:
     seconds: float
     face_names: dict[str, int] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
+    crossing_points: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
 
     @property
     def passed(self) -> bool:
@@ -161,7 +165,8 @@ class Judge:
             surface, face_of = tessellate_faces(judged.shape,
                                                 TESSELLATION_DEFLECTION_FRACTION * self.diag)
             distance = two_sided_distance(self.reference, surface)
-            crossings = face_crossing_gate(judged.shape, surface, face_of, diag_mm=self.diag)
+            crossings, suspects = _crossing_gate(judged.shape, surface, face_of,
+                                                 diag_mm=self.diag)
             gmsh_ok, gmsh_msg = surface_mesh_verdict(gmsh_check)
         gates = (
             *solid,
@@ -176,7 +181,10 @@ class Judge:
             warnings += (f"{detail['n_unconfirmed']} of {detail['n_suspect_face_pairs']} face "
                          "pairs whose tessellations cross were not checked exactly (over the "
                          "check's time or cost limit): the faces may cut through each other",)
+        points = np.empty((0, 3)) if crossings.passed else suspects.points_of(
+            tuple(suspects.pairs))
         return replace(judged, surface=surface, distance=distance, gates=gates,
+                       crossing_points=points,
                        warnings=warnings, seconds=judged.seconds + time.perf_counter() - t0)
 
     def _solid_gates(self, check: ShapeCheck) -> tuple[Gate, ...]:
@@ -199,25 +207,105 @@ def face_crossing_gate(shape: Any, surface: Mesh, face_of: np.ndarray, *,
     (:func:`pipeline.kernels.occ.tessellate_faces` at ``TESSELLATION_DEFLECTION_FRACTION``
     of ``diag_mm``; ``face_of``: each triangle's face). Value: the face pairs confirmed
     to cross (the check stops at the first); detail: what was found on the way."""
+    return _crossing_gate(shape, surface, face_of, diag_mm=diag_mm)[0]
+
+
+def _crossing_gate(shape: Any, surface: Mesh, face_of: np.ndarray, *,
+                   diag_mm: float) -> tuple[Gate, _Suspects]:
     t0 = time.perf_counter()
+    suspects = _suspects(surface, face_of, diag_mm)
+    verdict = first_crossing_pair(shape, suspects.pairs, budget_s=FACE_CROSSING_CHECK_BUDGET_S,
+                                  max_cost=FACE_CROSSING_MAX_CHECK_COST)
+    pair = verdict.crossing
+    detail = {"n_crossing_triangle_pairs": suspects.n_triangle_pairs,
+              "n_face_pairs_crossing": len(suspects.reach),
+              "n_suspect_face_pairs": len(suspects.pairs), "noise_mm": suspects.noise_mm,
+              "n_checked": verdict.n_checked,
+              "n_unconfirmed": verdict.n_refused + verdict.out_of_time,
+              "crossing_faces": None if pair is None else list(pair),
+              "crossing_reach_mm": None if pair is None else suspects.reach[pair],
+              "n_faults": verdict.n_faults, "seconds": time.perf_counter() - t0}
+    return Gate("no_face_crossings", pair is None, 0 if pair is None else 1, 0, detail), suspects
+
+
+@dataclass(frozen=True)
+class CrossingFaults:
+    """The face pairs of a shape that BOPAlgo confirms to cut through each other.
+
+    points : (n, 3) mm, the ends of their tessellations' crossing segments (where an
+        in-place repair should act); pairs : the confirmed face pairs;
+    n_suspects : face pairs whose crossings reach beyond the noise; n_unconfirmed :
+        suspects over the check's time or cost limit; seconds : the whole check.
+    """
+
+    points: np.ndarray
+    pairs: tuple[tuple[int, int], ...]
+    n_suspects: int
+    n_unconfirmed: int
+    seconds: float
+
+    def __bool__(self) -> bool:
+        return bool(self.pairs)
+
+
+def crossing_faults(shape: Any, *, diag_mm: float, confirm: bool = True) -> CrossingFaults:
+    """Every confirmed crossing of ``shape``'s faces, with where it is: the gate's test
+    (same tessellation, noise and BOPAlgo limits) without stopping at the first, for a
+    strategy to repair its candidate before the judge sees it. ``confirm=False`` takes
+    every suspect pair as crossing (no BOPAlgo call: the cheap first look)."""
+    t0 = time.perf_counter()
+    surface, face_of = tessellate_faces(shape, TESSELLATION_DEFLECTION_FRACTION * diag_mm)
+    suspects = _suspects(surface, face_of, diag_mm)
+    if not confirm:
+        pairs = tuple(suspects.pairs)
+        return CrossingFaults(suspects.points_of(pairs), pairs, len(pairs), 0,
+                              time.perf_counter() - t0)
+    verdicts = confirmed_crossing_pairs(shape, suspects.pairs,
+                                        budget_s=FACE_CROSSING_CHECK_BUDGET_S,
+                                        max_cost=FACE_CROSSING_MAX_CHECK_COST)
+    confirmed = tuple(v.crossing for v in verdicts if v.crossing is not None)
+    last = verdicts[-1]
+    return CrossingFaults(suspects.points_of(confirmed), confirmed, len(suspects.pairs),
+                          last.n_refused + last.out_of_time, time.perf_counter() - t0)
+
+
+@dataclass(frozen=True)
+class _Suspects:
+    """Face pairs whose tessellations cross beyond ``noise_mm`` of their shared boundary,
+    deepest first (``pairs``), every crossing pair's ``reach`` (mm), and the crossing
+    segments with the (lower, higher) face pair of each."""
+
+    pairs: list[tuple[int, int]]
+    reach: dict[tuple[int, int], float]
+    noise_mm: float
+    n_triangle_pairs: int
+    segments: np.ndarray
+    segment_pairs: np.ndarray
+
+    def points_of(self, pairs: tuple[tuple[int, int], ...]) -> np.ndarray:
+        """(n, 3) ends of the crossing segments of ``pairs``."""
+        if not pairs:
+            return np.empty((0, 3))
+        want = np.isin(_pair_keys(self.segment_pairs), _pair_keys(np.array(pairs)))
+        return self.segments[want].reshape(-1, 3)
+
+
+def _suspects(surface: Mesh, face_of: np.ndarray, diag_mm: float) -> _Suspects:
     welded, _ = merge_vertices(surface.vertices, surface.faces,
                                tolerance_mm=FACE_CROSSING_WELD_FRACTION * diag_mm)
     crossings = crossing_pairs(welded, face_of)
     reach = crossing_reach(welded, face_of, crossings)
     noise_mm = FACE_CROSSING_NOISE_FRACTION * TESSELLATION_DEFLECTION_FRACTION * diag_mm
     suspects = sorted((p for p, r in reach.items() if r > noise_mm), key=lambda p: -reach[p])
-    verdict = first_crossing_pair(shape, suspects, budget_s=FACE_CROSSING_CHECK_BUDGET_S,
-                                  max_cost=FACE_CROSSING_MAX_CHECK_COST)
-    pair = verdict.crossing
-    detail = {"n_crossing_triangle_pairs": len(crossings),
-              "n_face_pairs_crossing": len(reach),
-              "n_suspect_face_pairs": len(suspects), "noise_mm": noise_mm,
-              "n_checked": verdict.n_checked,
-              "n_unconfirmed": verdict.n_refused + verdict.out_of_time,
-              "crossing_faces": None if pair is None else list(pair),
-              "crossing_reach_mm": None if pair is None else reach[pair],
-              "n_faults": verdict.n_faults, "seconds": time.perf_counter() - t0}
-    return Gate("no_face_crossings", pair is None, 0 if pair is None else 1, 0, detail)
+    la, lb = face_of[crossings.tri_a], face_of[crossings.tri_b]
+    segment_pairs = np.stack([np.minimum(la, lb), np.maximum(la, lb)], axis=1)
+    return _Suspects(suspects, reach, noise_mm, len(crossings), crossings.segments,
+                     segment_pairs)
+
+
+def _pair_keys(pairs: np.ndarray) -> np.ndarray:
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    return pairs[:, 0] * (1 << 31) + pairs[:, 1]
 
 
 def solid_ok(check: ShapeCheck, n_bodies: int) -> bool:

@@ -13,6 +13,7 @@ retries with quads ``REFINE_FACTOR`` smaller; every attempt is reported.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -21,7 +22,7 @@ from pipeline.core.mesh import Mesh
 from pipeline.core.meshops import compact, merge_vertices
 from pipeline.core.topology import Body, split_bodies
 from pipeline.errors import PipelineError, ReconstructionFailed
-from pipeline.kernels.bspline import FreeEdges, bspline_face, sew_solid
+from pipeline.kernels.bspline import bspline_face
 from pipeline.kernels.occ import as_compound
 from pipeline.progress import ProgressFn, reraise_if_host
 from pipeline.reconstruct.contract import ReconstructInputs, StrategyResult
@@ -29,10 +30,11 @@ from pipeline.reconstruct.gates import Judge, Judged
 from pipeline.reconstruct.polygonal.constants import (
     ATTEMPT_CPU_S,
     CAVITY_MIN_DIAGONAL_PER_QUAD,
+    CROSSING_REPAIR_ITERATIONS,
+    CROSSING_REPAIR_RADIUS_PER_QUAD,
     MAX_ATTEMPTS,
     MAX_PATCH_QUADS_PER_SIDE,
     MAX_QUADS,
-    MAX_SEWING_REPAIRS,
     MAX_SUBDIVISION_LEVELS,
     MIN_ATTEMPT_CPU_S,
     MIN_QUADS_PER_SHELL,
@@ -49,10 +51,14 @@ from pipeline.reconstruct.polygonal.constants import (
     QUADRIFLOW_SEEDS,
     QUADRIFLOW_TRIES_OVER_BUDGET,
     REFINE_FACTOR,
-    SEWING_FRACTION_OF_QUAD,
-    SEWING_RETRY_FRACTION_OF_QUAD,
     SUBDIVISION_LEVELS,
     THIN_RADIUS_PERCENTILE,
+)
+from pipeline.reconstruct.polygonal.crossfix import (
+    judged_with_repairs,
+    sewn,
+    smooth_near,
+    uncrossed,
 )
 from pipeline.reconstruct.polygonal.layout import (
     Patch,
@@ -114,11 +120,13 @@ def polygonal(inputs: ReconstructInputs, judge: Judge,
         attempt = CpuBudget(min(ATTEMPT_CPU_S, budget.left_s()))
         span = (k / MAX_ATTEMPTS, (k + 1) / MAX_ATTEMPTS)
         try:
-            shape, info, used = _build(surface, bodies, size, progress, span, reuse=reuse,
-                                       budget=attempt, pinched=pinched)
+            shape, info, used, repair = _build_candidate(
+                surface, bodies, size, progress, span, reuse=reuse, budget=attempt,
+                pinched=pinched)
             attempt.check("judge")
             progress("judge", span[0] + 0.8 * (span[1] - span[0]))
-            judged = judge(shape, pcurves=STEP_PCURVES)
+            judged = judged_with_repairs(shape, judge, repair, budget, info,
+                                          pcurves=STEP_PCURVES)
         except PipelineError as exc:
             attempts.append({"params": params, "gates": [], "error": exc.message,
                              "seconds": time.perf_counter() - t0,
@@ -199,7 +207,21 @@ def _build(surface: Mesh, bodies: list[Body], size: float, progress: ProgressFn,
            budget: CpuBudget | None = None,
            pinched: set[tuple[int, float]] | None = None,
            ) -> tuple[Any, dict[str, Any], QuadLayout]:
-    """One candidate solid (compound for several bodies), its facts and its quads.
+    """One candidate solid (compound for several bodies), its facts and its quads
+    (:func:`_build_candidate` without the in-place repair it offers)."""
+    return _build_candidate(surface, bodies, size, progress, span, reuse=reuse,
+                            budget=budget, pinched=pinched)[:3]
+
+
+def _build_candidate(surface: Mesh, bodies: list[Body], size: float, progress: ProgressFn,
+                     span: tuple[float, float], *, reuse: QuadLayout | None = None,
+                     budget: CpuBudget | None = None,
+                     pinched: set[tuple[int, float]] | None = None,
+                     ) -> tuple[Any, dict[str, Any], QuadLayout, Callable[[np.ndarray], Any]]:
+    """One candidate solid (compound for several bodies), its facts, its quads, and a
+    repair: ``repair(points)`` smooths the samples within one quad of ``points`` (mm,
+    where the judge found faces crossing), rebuilds and re-sews what changed and returns
+    the new candidate.
 
     Every shell's quad layout is found and checked (closed, manifold, the shell's Euler
     characteristic) before any patch is built, so a layout that cannot pass costs no
@@ -212,7 +234,8 @@ def _build(surface: Mesh, bodies: list[Body], size: float, progress: ProgressFn,
     """
     budget = budget if budget is not None else CpuBudget(float("inf"))
     pinched = pinched if pinched is not None else set()
-    t = {"quad_remesh": 0.0, "limit_points": 0.0, "layout": 0.0, "patches": 0.0, "sew": 0.0}
+    t = {"quad_remesh": 0.0, "limit_points": 0.0, "layout": 0.0, "patches": 0.0, "sew": 0.0,
+         "crossing_repair": 0.0}
     width = span[1] - span[0]
     shells, dropped = _shells_at_size(surface, bodies, size)
     flat = [shell for body in shells for shell in body]
@@ -227,7 +250,8 @@ def _build(surface: Mesh, bodies: list[Body], size: float, progress: ProgressFn,
         if layouts[-1][2] == "paired_triangles":
             pinched.add(key)
         t["quad_remesh"] += time.perf_counter() - t0
-    solids, shells_info = [], []
+    solids, shells_info, body_shells_built = [], [], []
+    crossing_repairs: list[list[dict[str, Any]]] = []
     n_quads = n_patches = n_repaired = 0
     i = 0
     for b, body_shells in enumerate(shells):
@@ -254,25 +278,34 @@ def _build(surface: Mesh, bodies: list[Body], size: float, progress: ProgressFn,
         budget.check("sewing")
         progress(f"sew body {b + 1}/{len(bodies)}", span[0] + 0.7 * width)
         t0 = time.perf_counter()
-        for repair in range(MAX_SEWING_REPAIRS + 1):
-            try:
-                solids.append(sew_solid([s.faces for s in built], SEWING_FRACTION_OF_QUAD * size,
-                                        retry_tolerance_mm=SEWING_RETRY_FRACTION_OF_QUAD * size))
-                break
-            except FreeEdges as exc:
-                if repair == MAX_SEWING_REPAIRS:
-                    raise
-                budget.check("re-sewing")
-                n_repaired += built[exc.shell].split_near(exc.midpoints, 2.0 * size)
+        solid, n_split = sewn(built, size, budget)
+        n_repaired += n_split
         t["sew"] += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        solid, rounds = uncrossed(solid, built, size, budget,
+                                  diag_mm=surface.bbox_diagonal_mm)
+        crossing_repairs.append(rounds)
+        t["crossing_repair"] += time.perf_counter() - t0
+        solids.append(solid)
+        body_shells_built.append(built)
         for shell_info, s in zip(shells_info[len(shells_info) - len(built):], built, strict=True):
             shell_info["n_patches"] = len(s.patches)
         n_quads += sum(len(s.quads.quads) for s in built)
         n_patches += sum(len(s.patches) for s in built)
     info = {"n_quads": n_quads, "n_patches": n_patches, "shells": shells_info,
             **({"patches_split_to_sew": n_repaired} if n_repaired else {}),
+            "crossing_repair": crossing_repairs,
             "seconds_by_step": t, **({"dropped_cavities": dropped} if dropped else {})}
-    return as_compound(solids), info, QuadLayout(tuple(q for q, _, _ in layouts), size)
+
+    def repair(points: np.ndarray) -> Any:
+        radius = CROSSING_REPAIR_RADIUS_PER_QUAD * size
+        for b, built in enumerate(body_shells_built):
+            if sum(s.smooth_near(points, radius) for s in built):
+                solids[b] = sewn(built, size, budget)[0]
+        return as_compound(solids)
+
+    return (as_compound(solids), info, QuadLayout(tuple(q for q, _, _ in layouts), size),
+            repair)
 
 
 class _ShellPatches:
@@ -287,19 +320,32 @@ class _ShellPatches:
         self._built: dict[tuple[bytes, str], Any] = {}
         self._build()
 
-    def _build(self) -> None:
-        """(Re)build the faces whose patch or side breaks changed."""
+    def _build(self, moved: np.ndarray | None = None) -> None:
+        """(Re)build the faces whose patch or side breaks changed, or one of whose samples
+        ``moved`` ((p,) bool) marks."""
         index_grids = [patch_grid(p, self.grids) for p in self.patches]
         corners = layout_corners(index_grids, self.quads.quads)
         built: dict[tuple[bytes, str], Any] = {}
         for p, g in zip(self.patches, index_grids, strict=True):
             breaks = side_breaks(g, corners, self.k)
             key = (p.cells.tobytes(), str(breaks))
-            face = self._built.get(key)
+            stale = moved is not None and bool(moved[g].any())
+            face = None if stale else self._built.get(key)
             built[key] = face if face is not None else bspline_face(self.points[g], self.k,
                                                                     breaks)
         self._built = built
         self.faces = list(built.values())
+
+    def smooth_near(self, points: np.ndarray, radius_mm: float) -> int:
+        """Smooth the samples of the quads within ``radius_mm`` of ``points`` (where faces
+        cross, :func:`.crossfix.smooth_near`) and rebuild the faces they belong to; returns
+        the number of samples moved."""
+        new, moved = smooth_near(self.points, self.grids, points, radius_mm=radius_mm,
+                                 iterations=CROSSING_REPAIR_ITERATIONS)
+        if moved.any():
+            self.points = new
+            self._build(moved)
+        return int(moved.sum())
 
     def split_near(self, points: np.ndarray, radius_mm: float) -> int:
         """Split every patch with a sample within ``radius_mm`` of ``points`` (free edges

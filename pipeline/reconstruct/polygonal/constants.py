@@ -99,3 +99,19 @@ MIN_ATTEMPT_CPU_S: float = 15.0
 #: cantilever 35,000 quads 80 s, shelf bracket 36,000 quads 65 s, a voxel frame 2,100
 #: quads 3.0 s; the largest per quad is taken).
 QUADRIFLOW_CPU_S_PER_QUAD: float = 2.7e-3
+#: Where the sewn candidate's faces cut through each other (BOPAlgo-confirmed on its
+#: tessellation's suspects, before the judge), the samples within this × the quad size
+#: of the crossings are smoothed and the faces there rebuilt (polygonal/crossfix.py);
+#: round r smooths within (r + 1) × this. At most ``MAX_CROSSING_REPAIRS`` rounds.
+#: Measured on the stored analyses (confirmed crossing pairs per round): voxel-soup
+#: bracket 74 -> 7 -> 1 -> 0, nacelle hinge 9 -> 1 -> 1 -> 0 (a QuadriFlow fold wider
+#: than one quad needed the third, widest round).
+CROSSING_REPAIR_RADIUS_PER_QUAD: float = 1.0
+MAX_CROSSING_REPAIRS: int = 3
+#: Laplacian steps of one repair round (10 gave the counts above).
+CROSSING_REPAIR_ITERATIONS: int = 10
+#: A candidate the judge fails only for crossing faces (the STEP's re-read faces after
+#: the ideal geometry may cross where the candidate's own check saw none) is repaired
+#: near the judge's suspect pairs and judged again, at most this many times (a judge
+#: costs 11-19 CPU-s on the voxel-soup bracket's 957-2003 faces; a new attempt ~60).
+MAX_JUDGED_CROSSING_REPAIRS: int = 1
