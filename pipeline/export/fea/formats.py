@@ -172,13 +172,20 @@ def _bdf(nodes: np.ndarray, tets: np.ndarray) -> bytes:
     """
     out = io.StringIO()
     out.write("$ to2cad FEA mesh; units mm, N, MPa\nBEGIN BULK\n")
-    for k, (x, y, z) in enumerate(nodes, start=1):
-        out.write(f"GRID*   {k:<16d}{0:<16d}{x:<16.9E}{y:<16.9E}\n*       {z:<16.9E}\n")
-    for k, t in enumerate(tets + 1, start=1):
-        ids = "".join(f"{v:<8d}" for v in t[:6])
-        out.write(f"CTETRA  {k:<8d}{1:<8d}{ids}\n")
-        if len(t) == 10:
-            out.write("+       " + "".join(f"{v:<8d}" for v in t[6:]) + "\n")
+    # one printf format per card through np.savetxt (C's %-16.9E is Python's <16.9E):
+    # the per-row f-strings took 1.4 s on a 15k-tet mesh
+    ids = np.arange(1, len(nodes) + 1, dtype=np.float64)
+    grid = np.column_stack([ids, np.zeros(len(nodes)), np.asarray(nodes, dtype=np.float64)])
+    if len(grid):
+        np.savetxt(out, grid, fmt="GRID*   %-16d%-16d%-16.9E%-16.9E\n*       %-16.9E",
+                   delimiter="")
+    cards = np.column_stack([np.arange(1, len(tets) + 1), np.ones(len(tets), np.int64),
+                             np.asarray(tets, dtype=np.int64) + 1])
+    if len(cards):
+        fmt = "CTETRA  " + "%-8d" * (2 + min(tets.shape[1], 6))
+        if tets.shape[1] == 10:
+            fmt += "\n+       " + "%-8d" * 4
+        np.savetxt(out, cards, fmt=fmt, delimiter="")
     out.write("PSOLID  1       1\nENDDATA\n")
     return out.getvalue().encode("ascii")
 
