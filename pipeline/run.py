@@ -51,7 +51,7 @@ from pipeline.reconstruct.thicken import scaled_shape
 from pipeline.verify.edits import PendingEdits, edit_warnings, start_edit_check
 from pipeline.verify.extras import ProposalFE, verify_extras
 from pipeline.verify.report import build_report, report_json
-from pipeline.verify.report_html import Pictures, render_report_html, start_pictures
+from pipeline.verify.report_html import render_report_html
 
 __all__ = ["STAGES", "VARIANT_STAGES", "JobInputs", "PipelineOutput", "MedialOnly",
            "run_pipeline", "run_variant", "medial_only", "compile_kernels", "ARTIFACT_NAMES"]
@@ -315,20 +315,16 @@ def _build(analysis: Analysis, params: ReconstructParams, load_case: LoadCase | 
             on_step=tracker.sub("reconstruct"))
     tracker.warn([*recon.report.get("warnings", ()), *shape.warnings])
     # the edit check needs only the STEP: it runs in its child on the other core while
-    # export meshes (the box's 2.3 s check, 1.5 s of it the child's OCP import); the
-    # report's input pictures are drawn in a thread meanwhile, mostly while this process
-    # waits for gmsh's child
-    pictures = start_pictures(analysis.ingested.mesh, recon.surface,
-                              (shape.axis.centers, shape.axis.radii))
+    # export meshes (the box's 2.3 s check, 1.5 s of it the child's OCP import). (The
+    # report's pictures drawn in a thread meanwhile made export 4-8 s slower at load 6:
+    # the two threads queue for the GIL.)
     with start_edit_check(recon.step) as edits:
-        return _export_and_verify(analysis, params, load_case, tracker, shape, recon, edits,
-                                  pictures)
+        return _export_and_verify(analysis, params, load_case, tracker, shape, recon, edits)
 
 
 def _export_and_verify(analysis: Analysis, params: ReconstructParams,
                        load_case: LoadCase | None, tracker: _Tracker, shape: _Shape,
-                       recon: Reconstruction, pending_edits: PendingEdits,
-                       pictures: Pictures) -> _Built:
+                       recon: Reconstruction, pending_edits: PendingEdits) -> _Built:
     """export → verify of the accepted ``recon`` (its edit check already started)."""
     ingested, medial, prepared = analysis.ingested, analysis.medial, shape.prepared
     # the proposal is the input: its load regions, tet size and FE result stay the parent's
@@ -382,7 +378,8 @@ def _export_and_verify(analysis: Analysis, params: ReconstructParams,
         report["stages"]["verify"]["steps"] = tracker.steps_until_now()
         tracker.warn(report["warnings"])  # the verify stage's, and any a stage above missed
         page = render_report_html(report, input_mesh=ingested.mesh, reconstruction=recon.surface,
-                                  energy_skin=extras.energy_skin, pictures=pictures)
+                                  energy_skin=extras.energy_skin,
+                                  skeleton=(shape.axis.centers, shape.axis.radii))
         artifacts = {"model.step": recon.step, **exported.artifacts, **shape.artifacts,
                      "report.json": report_json(report), "report.html": page}
     tracker.progress("done", 1.0)

@@ -7,10 +7,7 @@ coloured by thickness 2r (when the medial stage ran), and the FE strain-energy
 density of the reconstruction (when a load case was given).
 
 The figures are ``matplotlib.figure.Figure`` objects saved by the Agg canvas, never
-pyplot's global figure registry (whose import alone took 2 s): so the first two
-pictures, which need only the input and the reconstruction, can be drawn in a thread
-(:func:`start_pictures`) while the job's process waits for gmsh's and the edit check's
-children, and :func:`render_report_html` takes them from there.
+pyplot's global figure registry: its import alone took 2.0 s of the box's first job.
 """
 
 from __future__ import annotations
@@ -19,14 +16,13 @@ import base64
 import html
 import io
 import json
-import threading
 from typing import Any
 
 import numpy as np
 
 from pipeline.core.mesh import Mesh
 
-__all__ = ["Pictures", "render_report_html", "start_pictures"]
+__all__ = ["render_report_html"]
 
 _MAX_DRAWN_FACES = 12_000
 _MAX_POINTS = 20_000
@@ -39,17 +35,13 @@ def render_report_html(
     reconstruction: Mesh,
     energy_skin: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     skeleton: tuple[np.ndarray, np.ndarray] | None = None,
-    pictures: Pictures | None = None,
 ) -> bytes:
     """UTF-8 HTML bytes.
 
     energy_skin : (nodes (n, 3), triangles (f, 3), density per triangle (f,) MPa), optional.
     skeleton : (points (k, 3) mm, radii (k,) mm), optional.
-    pictures : the deviation and skeleton pictures of ``input_mesh``, ``reconstruction``
-        and ``skeleton`` started by :func:`start_pictures` (drawn here when None).
     """
-    figures = pictures.figures() if pictures is not None else \
-        _input_figures(input_mesh, reconstruction, skeleton)
+    figures = _input_figures(input_mesh, reconstruction, skeleton)
     if energy_skin is not None:
         figures.append(("FE strain-energy density on the reconstruction (all load sets)",
                         _energy_png(*energy_skin)))
@@ -74,39 +66,6 @@ def _input_figures(input_mesh: Mesh, reconstruction: Mesh,
         figures.append(("Medial skeleton coloured by local thickness 2r",
                         _skeleton_png(*skeleton)))
     return figures
-
-
-class Pictures:
-    """The deviation and skeleton pictures, drawn in a daemon thread (see the module
-    docstring); :meth:`figures` waits for them and raises what the drawing raised."""
-
-    def __init__(self, input_mesh: Mesh, reconstruction: Mesh,
-                 skeleton: tuple[np.ndarray, np.ndarray] | None) -> None:
-        self._figures: list[tuple[str, bytes]] = []
-        self._error: BaseException | None = None
-        self._thread = threading.Thread(target=self._draw, name="report-pictures",
-                                        args=(input_mesh, reconstruction, skeleton),
-                                        daemon=True)
-        self._thread.start()
-
-    def _draw(self, *args: Any) -> None:
-        try:
-            self._figures = _input_figures(*args)
-        except BaseException as exc:  # noqa: BLE001 - handed to the thread that waits
-            self._error = exc
-
-    def figures(self) -> list[tuple[str, bytes]]:
-        """(title, PNG) pairs, in the page's order."""
-        self._thread.join()
-        if self._error is not None:
-            raise self._error
-        return list(self._figures)
-
-
-def start_pictures(input_mesh: Mesh, reconstruction: Mesh,
-                   skeleton: tuple[np.ndarray, np.ndarray] | None = None) -> Pictures:
-    """Start drawing the pictures that need only the input and the reconstruction."""
-    return Pictures(input_mesh, reconstruction, skeleton)
 
 
 _CSS = ("body{font-family:system-ui,sans-serif;max-width:1100px;margin:auto;padding:0 12px;"

@@ -11,7 +11,7 @@ from pipeline_shapes import box_triangles
 from pipeline.core.meshops import weld
 from pipeline.export.preview import preview_ghost, preview_glb
 from pipeline.verify.preview_check import glb_report
-from pipeline.verify.report_html import render_report_html, start_pictures
+from pipeline.verify.report_html import render_report_html
 
 
 def test_html_self_contained_with_pictures():
@@ -32,16 +32,26 @@ def test_html_self_contained_with_pictures():
     assert "a &lt;warning&gt;" in page and "1.1" in page
 
 
-def test_pictures_drawn_in_a_thread_are_the_pictures_drawn_inline():
-    box = weld(box_triangles(size=(10.0, 4.0, 2.0)))
-    skeleton = (np.asarray(box.vertices), np.full(box.n_vertices, 0.5))
-    report = {"strategy": "faceted", "warnings": []}
-    inline = render_report_html(report, input_mesh=box, reconstruction=box, skeleton=skeleton)
-    started = start_pictures(box, box, skeleton)
-    threaded = render_report_html(report, input_mesh=box, reconstruction=box,
-                                  pictures=started)
-    assert threaded == inline  # the same PNG bytes, in the same page
-    assert inline.decode().count("data:image/png;base64,") == 2
+def test_the_page_is_drawn_without_pyplot() -> None:
+    """pyplot's import took 2 s of a job: the figures are plain Figure objects."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[4]
+    code = ("import sys, numpy as np\n"
+            f"sys.path.insert(0, {str(repo / 'tests' / 'unit' / 'pipeline')!r})\n"
+            "from pipeline_shapes import box_triangles\n"
+            "from pipeline.core.meshops import weld\n"
+            "from pipeline.verify.report_html import render_report_html\n"
+            "box = weld(box_triangles(size=(10.0, 4.0, 2.0)))\n"
+            "page = render_report_html({'strategy': 'faceted', 'warnings': []}, input_mesh=box,"
+            " reconstruction=box, skeleton=(np.asarray(box.vertices), np.full(8, 0.5)))\n"
+            "print(page.decode().count('data:image/png;base64,'),"
+            " 'matplotlib.pyplot' in sys.modules)\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True, cwd=repo)
+    assert done.stdout.split() == ["2", "False"]
 
 
 def test_glb_check_and_ghost_budget():
