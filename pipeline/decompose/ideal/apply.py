@@ -15,6 +15,7 @@ right whatever the booleans split.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -60,17 +61,20 @@ def apply_primitives(shape: TopoDS_Shape, primitives: tuple[Any, ...]
             fuse.append((h.name, _cylinder(h, h.radius_mm + _wall(h), 0.0, span)))
     cut = [(h.name, _cylinder(h, h.radius_mm, C.HOLE_OVERCUT_MM)) for h in holes]
     left_out: set[str] = set()  # a boss whose fuse or a hole whose cut failed
+    volume = _Volumes()  # the cut's part is the fuse's result: measured once
     for tools, is_fuse in ((fuse, True), (cut, False)):
         if not tools:
             continue
         together = as_compound([t for _, t in tools])
         batched = _boolean(shape, together, fuse=is_fuse)
-        if batched is not None and _plausible(shape, batched, together, fuse=is_fuse):
+        if batched is not None and _plausible(shape, batched, together, fuse=is_fuse,
+                                              volume=volume):
             shape = batched
             continue
         for name, tool in tools:
             single = _boolean(shape, tool, fuse=is_fuse)
-            if single is None or not _plausible(shape, single, tool, fuse=is_fuse):
+            if single is None or not _plausible(shape, single, tool, fuse=is_fuse,
+                                                volume=volume):
                 defining = not is_fuse or not any(h.name == name for h in holes)
                 if defining:
                     left_out.add(name)
@@ -84,15 +88,33 @@ def apply_primitives(shape: TopoDS_Shape, primitives: tuple[Any, ...]
     return shape, name_faces(shape, kept), warnings
 
 
+class _Volumes:
+    """:func:`shape_volume` of each shape it is asked about, measured once per shape
+    object (the exact integration took 0.6 s per call on the motor mount's B-spline solid
+    at load 5; the batched cut's part is the batched fuse's result)."""
+
+    def __init__(self) -> None:
+        self._known: list[tuple[TopoDS_Shape, float]] = []
+
+    def __call__(self, shape: TopoDS_Shape) -> float:
+        for known, v in self._known:
+            if known is shape:
+                return v
+        v = shape_volume(shape)
+        self._known.append((shape, v))
+        return v
+
+
 def _plausible(before: TopoDS_Shape, after: TopoDS_Shape, tool: TopoDS_Shape, *,
-               fuse: bool) -> bool:
+               fuse: bool, volume: Callable[[TopoDS_Shape], float] = shape_volume) -> bool:
     """Whether a boolean's result can be right: no more solids than before (a hole or
     a boss never splits a part), and the volume changed in the boolean's direction by
-    at most the tool's volume (``C.BOOLEAN_VOLUME_SLACK`` of the part's for round-off)."""
+    at most the tool's volume (``C.BOOLEAN_VOLUME_SLACK`` of the part's for round-off).
+    ``volume``: how volumes are measured (:class:`_Volumes` measures a shape once)."""
     n_after = count_solids(after)
     if n_after > count_solids(before) or n_after == 0:
         return False
-    v0, v1, vt = shape_volume(before), shape_volume(after), shape_volume(tool)
+    v0, v1, vt = volume(before), volume(after), volume(tool)
     slack = C.BOOLEAN_VOLUME_SLACK * abs(v0)
     change = v1 - v0 if fuse else v0 - v1
     return -slack <= change <= vt + slack

@@ -201,6 +201,29 @@ def test_a_boolean_that_breaks_the_solid_is_refused():
     assert not _plausible(box, drilled, drill, fuse=True)  # a fuse cannot lose volume
 
 
+def test_the_volumes_of_one_application_are_measured_once_per_shape(monkeypatch):
+    """The batched cut's part is the batched fuse's result: its exact volume is not
+    integrated twice (and the answers are shape_volume's own)."""
+    from OCP.BRepPrimAPI import BRepPrimAPI_MakeBox
+
+    import pipeline.decompose.ideal.apply as apply_mod
+    from pipeline.kernels.occ import shape_volume
+
+    calls: list[object] = []
+
+    def counted(shape, **kw):  # noqa: ANN001, ANN003, ANN202
+        calls.append(shape)
+        return shape_volume(shape, **kw)
+
+    monkeypatch.setattr(apply_mod, "shape_volume", counted)
+    box = BRepPrimAPI_MakeBox(40.0, 20.0, 5.0).Shape()
+    other = BRepPrimAPI_MakeBox(4.0, 2.0, 5.0).Shape()
+    volume = apply_mod._Volumes()
+    assert volume(box) == pytest.approx(4000.0) and volume(box) == volume(box)
+    assert volume(other) == pytest.approx(40.0)
+    assert len(calls) == 2
+
+
 def test_a_primitive_left_out_is_a_warning_of_the_judged_candidate():
     """A boss that does not touch the part would fuse on as a second solid: the judge
     leaves it out, the candidate stays one solid and says which primitive it dropped."""
@@ -283,7 +306,7 @@ def test_a_hole_left_out_is_named_nowhere(monkeypatch):
                     coverage_deg=360.0, faces=np.arange(3), rms_mm=0.01, area_mm2=94.0)
     _, names, warnings = apply_mod.apply_primitives(drilled, (hole,))
     assert "bolt_hole_1" in names and warnings == []
-    monkeypatch.setattr(apply_mod, "_plausible", lambda before, after, tool, *, fuse: fuse)
+    monkeypatch.setattr(apply_mod, "_plausible", lambda before, after, tool, *, fuse, **_: fuse)
     _, names, warnings = apply_mod.apply_primitives(drilled, (hole,))
     assert "bolt_hole_1" not in names
     assert any("bolt_hole_1" in w and "left out" in w for w in warnings)
