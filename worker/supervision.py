@@ -11,8 +11,9 @@ processes runs (Celery's active requests: job id and pool pid) in the ledger:
   (``Settings.stage_budget_s``: ``TO2CAD_STAGE_TIMEOUT_S``, per stage
   ``TO2CAD_STAGE_TIMEOUTS_S``): failed ``stage_timeout`` (fenced by its attempt),
   then stopped as below;
-* terminal (cancelled, failed by the watchdog or a timeout) or deleted: SIGTERM at
-  once, SIGKILL once ``TO2CAD_CANCEL_GRACE_S`` has passed;
+* terminal (cancelled, failed by the watchdog or a timeout) or deleted: SIGTERM after
+  ``COOPERATIVE_STOP_S`` (the task's own stop at its next progress report comes
+  first), SIGKILL once ``TO2CAD_CANCEL_GRACE_S`` more has passed;
 * held by another process (re-queued while this one was stuck, started again
   elsewhere) or queued, for longer than the grace (a task claims its job within
   milliseconds of its start): stopped the same way.
@@ -48,6 +49,8 @@ from jobs.tasks import RECONSTRUCT_TASK
 
 log = logging.getLogger(__name__)
 
+#: seconds a cancelled job's task has to stop at its next progress report before SIGTERM
+COOPERATIVE_STOP_S = 2.0
 #: (job id, pool process id) of every reconstruct task a pool process is running
 ActiveFn = Callable[[], list[tuple[str, int]]]
 
@@ -58,6 +61,8 @@ class _Stopping:
 
     since: float
     terminal: bool
+    #: the task may still stop itself (False: it was failed for a silent stage)
+    may_stop_itself: bool = True
     sent_term: bool = False
     sent_kill: bool = False
 
@@ -102,11 +107,12 @@ class PoolSupervisor:
                     self._stopping.pop((job_id, pid), None)
                     continue
                 holder = None  # failed just now: stop it like a cancelled job
-                terminal = True
+                terminal, silent = True, True
             else:
-                terminal = holder is None or holder.status.is_terminal
+                terminal, silent = holder is None or holder.status.is_terminal, False
             state = self._stopping.setdefault((job_id, pid), _Stopping(now, terminal))
             state.terminal = state.terminal or terminal
+            state.may_stop_itself = state.may_stop_itself and not silent
             self._stop_process(job_id, pid, state, now)
 
     def _fail_stage_timeout(self, job_id: str, holder: Holder, budget_s: float) -> bool:
@@ -133,8 +139,14 @@ class PoolSupervisor:
     def _stop_process(self, job_id: str, pid: int, state: _Stopping, now: float) -> None:
         grace = self.settings.cancel_grace_s
         # A job that is not terminal (queued, another holder) may be a task just starting:
-        # it gets the grace before the SIGTERM, and the SIGKILL a grace later.
-        term_at = state.since if state.terminal else state.since + grace
+        # it gets the grace before the SIGTERM, and the SIGKILL a grace later. A cancelled
+        # job's task stops itself at its next progress report: it gets a moment for that
+        # first. A SIGTERM that met the task's own ending killed the pool process while it
+        # held the pool's result-queue lock (billiard's shared SemLock, the filesystem
+        # broker's pool), and its replacement then waited for that lock forever.
+        wait = grace if not state.terminal else \
+            min(COOPERATIVE_STOP_S, grace) if state.may_stop_itself else 0.0
+        term_at = state.since + wait
         if not state.sent_term and now >= term_at:
             if self._signal(job_id, pid, signal.SIGTERM):
                 state.sent_term = True

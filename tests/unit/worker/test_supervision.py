@@ -21,7 +21,7 @@ from jobs.models import Job, utcnow
 from jobs.runtime import Runtime, open_runtime
 from jobs.settings import Settings
 from jobs.states import JobStatus
-from worker.supervision import PoolSupervisor
+from worker.supervision import COOPERATIVE_STOP_S, PoolSupervisor
 
 HOST = "testhost"
 _CHILD = "import signal, sys, time\n" \
@@ -91,7 +91,9 @@ def test_cancelled_job_gets_sigterm_then_sigkill_after_the_grace(rt: Runtime, ch
     rt.ledger.cancel(job_id)
     clock = Clock()
     supervisor = _supervisor(rt, [(job_id, child.pid)], clock)
-    supervisor.tick()  # SIGTERM at once: ignored
+    supervisor.tick()  # the task may still stop itself at its next progress report
+    clock.now += COOPERATIVE_STOP_S
+    supervisor.tick()  # SIGTERM: ignored
     assert not _gone(child, 0.5)
     clock.now += 4.0
     supervisor.tick()
