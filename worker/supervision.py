@@ -46,6 +46,7 @@ from jobs.queue import enqueue_webhook
 from jobs.settings import Settings
 from jobs.states import IllegalTransition, JobStatus
 from jobs.tasks import RECONSTRUCT_TASK
+from worker.poollock import StaleLockWatch, result_queue_lock
 
 log = logging.getLogger(__name__)
 
@@ -79,8 +80,10 @@ class PoolSupervisor:
 
     def __init__(self, ledger: Ledger, settings: Settings, active: ActiveFn, *,
                  celery: Celery | None = None, hostname: str | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 lock_watch: StaleLockWatch | None = None) -> None:
         self.ledger, self.settings, self.active = ledger, settings, active
+        self.lock_watch = lock_watch
         self.celery = celery
         self.hostname = hostname or socket.gethostname()
         self.clock = clock
@@ -92,6 +95,8 @@ class PoolSupervisor:
 
     def tick(self) -> None:
         """Look at every active job once; fail, signal or kill as the docstring says."""
+        if self.lock_watch is not None:
+            self.lock_watch.check(self.clock())
         active = self.active()
         holders = self.ledger.holders(sorted({job_id for job_id, _ in active}))
         now_utc, now = utcnow(), self.clock()
@@ -165,6 +170,8 @@ class PoolSupervisor:
             os.kill(pid, sig)
         except ProcessLookupError:
             return False
+        if self.lock_watch is not None:
+            self.lock_watch.killed(self.clock())
         return True
 
     # -- the thread ---------------------------------------------------------
@@ -213,8 +220,9 @@ def supervision_step(settings: Settings, open_ledger: Callable[[], Ledger]) -> t
             ledger = open_ledger()
             # Pool processes forked later inherit the engine's connections: never theirs.
             os.register_at_fork(after_in_child=lambda: ledger.engine.dispose(close=False))
+            watch = StaleLockWatch(lambda: result_queue_lock(worker.pool))
             self.supervisor = PoolSupervisor(ledger, settings, celery_active_jobs,
-                                             celery=worker.app).start()
+                                             celery=worker.app, lock_watch=watch).start()
 
         def stop(self, worker: Any) -> None:
             if self.supervisor is not None:
