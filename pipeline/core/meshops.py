@@ -171,7 +171,10 @@ def self_intersecting_faces(mesh: Mesh) -> int:
     """
     from pipeline.core.crossings import crossing_pairs  # numba: load on use
 
-    found = crossing_pairs(mesh)
+    # the test skips pairs that share a vertex index: exact copies of a vertex (a mesh
+    # split at sharp edges, a marching-cubes surface) must be one index first
+    welded, _ = merge_vertices(mesh.vertices, mesh.faces, tolerance_mm=0.0)
+    found = crossing_pairs(welded)
     return int(np.union1d(found.tri_a, found.tri_b).size)
 
 
