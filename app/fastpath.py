@@ -95,7 +95,7 @@ async def _answer(request: Request, send: Send) -> None:
         status = 200
         raw = [(b"content-type", b"application/json"),
                (b"content-length", str(len(body)).encode())]
-    raw += [(b"etag", headers["ETag"].encode()), (b"cache-control", b"no-cache")]
+    raw += [(name.lower().encode(), value.encode()) for name, value in headers.items()]
     await send({"type": "http.response.start", "status": status, "headers": raw})
     await send({"type": "http.response.body", "body": body})
 

@@ -159,9 +159,9 @@ async def get_job(job_id: str, request: Request,
                   if_none_match: Annotated[str | None, Header()] = None) -> Response:
     """The job JSON with a strong ``ETag``; ``If-None-Match`` with the current one: 304.
 
-    The status poll: a GET is answered by :class:`app.fastpath.StatusFastPath` in front
-    of the router, with the same body and headers; this route documents it and answers
-    what the fast path leaves to the app.
+    The status poll: a GET is answered by :func:`app.fastpath.answer_status_poll` before
+    FastAPI's stack (:class:`app.main.To2cadApi`), with the same body and headers; this
+    route documents it and answers what the fast path leaves to the app.
     """
     body = await run_in_threadpool(job_body, request, presented_key(request), job_id)
     headers = status_headers(body)
